@@ -1,0 +1,233 @@
+"""Still images and image sequences through OpenImageIO (PNG, EXR, TIFF and the rest).
+
+Images are numpy arrays ``(H, W, C)`` with row 0 at the TOP of the picture (the file
+convention; an OpenGL framebuffer read back bottom-up must be flipped first) and C in
+{1, 3, 4} (a 2-D ``(H, W)`` array is one channel). uint8 values are 0..255, float values are
+linear 0..1 (EXR and float TIFF keep values outside that range). A fourth channel is alpha,
+written and read as given, never premultiplied or divided (PNG and TIFF store straight alpha;
+EXR by convention premultiplied: pass what the format expects).
+
+Pixel types written, when ``dtype`` is not given:
+
+=============  =====================  ===========================================
+input          .exr                   .png / .tif / others
+=============  =====================  ===========================================
+uint8          half                   uint8
+uint16         half                   uint16
+float16/32/64  half                   float for TIFF, uint8 otherwise (clamped)
+=============  =====================  ===========================================
+
+Every write goes to a temporary file in the destination folder and is renamed over the
+destination only once complete, so an error never leaves a half-written image.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+from .progress import progress_bar
+
+__all__ = ["IMAGE_DTYPES", "ImageSequenceWriter", "read_image", "write_image"]
+
+IMAGE_DTYPES = ("uint8", "uint16", "half", "float")
+
+_FLOAT_FILE_FORMATS = {"openexr": "half", "tiff": "float"}
+
+
+def _as_image(image):
+    """Check shape, dtype and finiteness; return ``(H, W, C)`` array."""
+    image = np.asarray(image)
+    if image.ndim == 2:
+        image = image[:, :, None]
+    if image.ndim != 3 or image.shape[2] not in (1, 3, 4) or image.shape[0] < 1 or image.shape[1] < 1:
+        raise ValueError(f"image must be (H, W), (H, W, 1), (H, W, 3) or (H, W, 4), got shape {image.shape}")
+    if image.dtype.kind == "f":
+        if not np.all(np.isfinite(image)):
+            raise ValueError("image has NaN or infinite values")
+        # OpenImageIO takes float16/float32 buffers; float64 is narrowed here once.
+        if image.dtype == np.float64:
+            image = image.astype(np.float32)
+    elif image.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"image dtype must be uint8, uint16 or float, got {image.dtype}")
+    return np.ascontiguousarray(image)
+
+
+def _file_dtype(image, format_name, dtype):
+    if dtype is not None:
+        if dtype not in IMAGE_DTYPES:
+            raise ValueError(f"dtype must be one of {IMAGE_DTYPES}, got {dtype!r}")
+        return dtype
+    if format_name == "openexr":
+        return "half"
+    if image.dtype.kind == "f":
+        return _FLOAT_FILE_FORMATS.get(format_name, "uint8")
+    return str(image.dtype)
+
+
+def write_image(path, image, *, dtype=None):
+    """Write one image, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination; the extension picks the format (``.png``, ``.exr``, ``.tif`` ...).
+    image : (H, W) or (H, W, C) uint8, uint16 or float array
+        C in {1, 3, 4}; row 0 is the top. Float values must be finite.
+    dtype : {'uint8', 'uint16', 'half', 'float'}, optional
+        Pixel type in the file; default from the table in the module docstring. Float data
+        written as an integer type is clamped to [0, 1] and scaled.
+
+    Raises
+    ------
+    ValueError
+        Bad shape, dtype or values, or an extension OpenImageIO cannot write.
+    OSError
+        OpenImageIO failed to write the file (its message is included).
+    """
+    path = Path(path)
+    image = _as_image(image)
+    out = oiio.ImageOutput.create(str(path))
+    if out is None:
+        raise ValueError(f"{path}: no image writer for extension {path.suffix!r}: {oiio.geterror()}")
+    h, w, c = image.shape
+    spec = oiio.ImageSpec(w, h, c, _file_dtype(image, out.format_name(), dtype))
+    # Pixels go to the file as given: without this OpenImageIO takes 4-channel data as
+    # premultiplied and divides by alpha when writing PNG.
+    spec.attribute("oiio:UnassociatedAlpha", 1)
+    # The temporary keeps the extension so tools that look at it see the right format.
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        if not out.open(tmp, spec):
+            raise OSError(f"{path}: cannot open for writing: {out.geterror()}")
+        ok = out.write_image(image)
+        error = out.geterror()
+        closed = out.close()
+        if not ok or not closed:
+            raise OSError(f"{path}: write failed: {error or out.geterror()}")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def read_image(path):
+    """Read the first subimage of a file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    (H, W, C) array
+        uint8 or uint16 for integer files (as stored), float32 for half and float files;
+        row 0 is the top.
+
+    Raises
+    ------
+    FileNotFoundError
+        The file does not exist.
+    OSError
+        OpenImageIO cannot read it (its message is included).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "image file not found", str(path))
+    config = oiio.ImageSpec()
+    # Return alpha as stored; by default OpenImageIO premultiplies straight-alpha files.
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = oiio.ImageInput.open(str(path), config)
+    if inp is None:
+        raise OSError(f"{path}: cannot read image: {oiio.geterror()}")
+    try:
+        spec = inp.spec()
+        stored = str(spec.format)
+        native = stored if stored in ("uint8", "uint16", "float") else "float"
+        pixels = inp.read_image(oiio.TypeDesc(native))
+        if pixels is None:
+            raise OSError(f"{path}: cannot read pixels: {inp.geterror()}")
+    finally:
+        inp.close()
+    pixels = np.asarray(pixels)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    return pixels
+
+
+_FIELD = re.compile(r"%0?\d*d")
+
+
+class ImageSequenceWriter:
+    """Write numbered images, e.g. ``out/frame_%05d.png`` -> ``out/frame_00000.png``, ...
+
+    Each image is written atomically by :func:`write_image`; if the ``with`` block fails,
+    the images already written stay (each one is complete).
+
+    Parameters
+    ----------
+    pattern : str or Path
+        Path with exactly one printf integer field (``%d``, ``%05d``). Its folder is created
+        if missing.
+    start : int
+        Number of the first image.
+    dtype : str, optional
+        Passed to :func:`write_image`.
+    total : int, optional
+        Expected number of images, for the progress bar.
+    quiet : bool
+        No progress bar. Otherwise a bar is shown when stderr is a terminal.
+
+    Examples
+    --------
+    >>> with ImageSequenceWriter(tmp / "f_%03d.png") as seq:  # doctest: +SKIP
+    ...     for frame in frames:
+    ...         seq.write(frame)
+    """
+
+    def __init__(self, pattern, *, start=0, dtype=None, total=None, quiet=False):
+        pattern = str(pattern)
+        fields = _FIELD.findall(pattern)
+        if len(fields) != 1 or pattern.count("%") != 1:
+            raise ValueError(
+                f"image sequence pattern must contain exactly one integer field like %05d, got {pattern!r}"
+            )
+        self.pattern = pattern
+        self.dtype = dtype
+        self.paths = []
+        self._next = int(start)
+        self._total = total
+        self._quiet = quiet
+        self._bar = None
+
+    def __enter__(self):
+        self._bar = progress_bar(total=self._total, desc="images", unit="img", quiet=self._quiet)
+        return self
+
+    def write(self, image):
+        """Write the next image; returns its Path."""
+        path = Path(self.pattern % self._next)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_image(path, image, dtype=self.dtype)
+        self._next += 1
+        self.paths.append(path)
+        if self._bar is not None:
+            self._bar.update(1)
+        return path
+
+    def close(self):
+        """Close the progress bar (the images are already on disk)."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def __exit__(self, exc_type, exc, tb):
+        self.close()
+        return False

@@ -1,0 +1,314 @@
+"""Video files through PyAV: H.264 (libx264, yuv420p) in MP4, with optional AAC audio.
+
+The audio comes from any file FFmpeg decodes (normally a WAV). It is decoded and resampled
+as the video is written, and cut or padded with silence so that it lasts exactly as long as
+the video (``n_frames / fps``). Both start at t = 0.
+
+Sizes: H.264 in yuv420p subsamples chroma by 2 in both directions, so width and height must
+be even; an odd size is refused with a clear error rather than padded silently (render at
+an even size).
+
+Colour: frames are RGB (sRGB-encoded uint8) converted to limited-range BT.601 YUV by
+swscale, the conversion a PyAV/FFmpeg decoder inverts by default.
+
+The file is written to a temporary file in the destination folder and renamed into place
+only when the ``with`` block and the encode finish without error; on any error, including
+KeyboardInterrupt, the temporary is removed and no output appears.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from .progress import progress_bar
+
+__all__ = ["AAC_SAMPLE_RATES", "AudioInputError", "VideoWriter"]
+
+# Rates the AAC encoder supports; any other input rate is resampled to 48 kHz.
+AAC_SAMPLE_RATES = (96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000)
+_AAC_FRAME = 1024  # samples per AAC frame (per channel)
+
+
+class AudioInputError(ValueError):
+    """An audio file cannot be used; the message names the file and the reason."""
+
+
+def _fps_fraction(fps):
+    """fps as an exact Fraction (29.97 -> 2997/100), positive."""
+    try:
+        value = Fraction(fps).limit_denominator(100000) if not isinstance(fps, Fraction) else fps
+    except (TypeError, ValueError):
+        raise ValueError(f"fps must be a positive number, got {fps!r}") from None
+    if not value > 0:
+        raise ValueError(f"fps must be a positive number, got {fps!r}")
+    return value
+
+
+class _AudioFeed:
+    """Decoded, resampled audio handed out in exact sample counts, silence after the end.
+
+    Samples are ``(channels, n)`` float32 planar, at ``rate`` Hz.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(2, "audio file not found", str(self.path))
+        try:
+            self._container = av.open(str(self.path))
+        except av.FFmpegError as exc:
+            raise AudioInputError(f"{self.path}: cannot open as audio: {exc}") from None
+        try:
+            if not self._container.streams.audio:
+                raise AudioInputError(f"{self.path}: expected an audio stream, found none")
+            stream = self._container.streams.audio[0]
+            rate = stream.codec_context.sample_rate
+            channels = stream.codec_context.channels
+            if not rate or not channels:
+                raise AudioInputError(f"{self.path}: audio stream has no sample rate or channel count")
+            self.rate = rate if rate in AAC_SAMPLE_RATES else 48000
+            self.layout = "mono" if channels == 1 else "stereo"
+            self.channels = 1 if channels == 1 else 2
+            self._resampler = av.AudioResampler(format="fltp", layout=self.layout, rate=self.rate)
+            self._frames = self._container.decode(stream)
+            self._chunks = []
+            self._buffered = 0
+            self._exhausted = False
+        except BaseException:
+            self._container.close()
+            raise
+
+    def _pull(self):
+        """Decode one more input frame into the buffer; False once the input is spent."""
+        if self._exhausted:
+            return False
+        try:
+            frame = next(self._frames)
+        except StopIteration:
+            frame = None
+        except av.FFmpegError as exc:
+            raise AudioInputError(f"{self.path}: cannot decode audio: {exc}") from None
+        # resample(None) flushes the samples the resampler still holds.
+        for out in self._resampler.resample(frame):
+            chunk = out.to_ndarray().reshape(self.channels, -1).astype(np.float32, copy=False)
+            self._chunks.append(chunk)
+            self._buffered += chunk.shape[1]
+        if frame is None:
+            self._exhausted = True
+        return True
+
+    def take(self, n):
+        """The next ``n`` samples, ``(channels, n)`` float32; silence once the input ends."""
+        while self._buffered < n and self._pull():
+            pass
+        data = (
+            np.concatenate(self._chunks, axis=1) if self._chunks else np.zeros((self.channels, 0), np.float32)
+        )
+        out, rest = data[:, :n], data[:, n:]
+        self._chunks = [rest] if rest.shape[1] else []
+        self._buffered = rest.shape[1]
+        if out.shape[1] < n:
+            out = np.concatenate([out, np.zeros((self.channels, n - out.shape[1]), np.float32)], axis=1)
+        return out
+
+    def close(self):
+        self._container.close()
+
+
+class VideoWriter:
+    """Encode RGB frames to an H.264 MP4, optionally with an audio track.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (``.mp4``).
+    fps : float or Fraction
+        Frame rate of the video (the track's frame rate).
+    size : (int, int)
+        ``(width, height)`` in pixels; both even.
+    audio : str or Path, optional
+        Audio file (WAV or anything FFmpeg decodes). Encoded as AAC at its own sample rate
+        (48 kHz if AAC cannot use that rate), mono stays mono and more channels become
+        stereo; cut or padded with silence to the video's duration.
+    crf : int
+        x264 constant rate factor, 0 (lossless) .. 51; 18 is visually lossless.
+    preset : str
+        x264 speed preset (``'ultrafast'`` .. ``'veryslow'``).
+    total : int, optional
+        Expected number of frames, for the progress bar.
+    quiet : bool
+        No progress bar. Otherwise a bar is shown when stderr is a terminal.
+
+    Raises
+    ------
+    ValueError
+        Odd or non-positive size, bad fps or crf.
+    FileNotFoundError, AudioInputError
+        Missing or undecodable audio file (raised here, before any frame is rendered).
+
+    Examples
+    --------
+    >>> with VideoWriter("out.mp4", fps=25, size=(640, 480), audio="speech.wav") as video:  # doctest: +SKIP
+    ...     for frame in frames:          # (480, 640, 3) uint8, row 0 at the top
+    ...         video.write(frame)
+    """
+
+    def __init__(self, path, *, fps, size, audio=None, crf=18, preset="medium", total=None, quiet=False):
+        self.path = Path(path)
+        self.fps = _fps_fraction(fps)
+        width, height = (int(v) for v in size)
+        if width <= 0 or height <= 0:
+            raise ValueError(f"video size must be positive, got {width}x{height}")
+        if width % 2 or height % 2:
+            raise ValueError(
+                f"H.264 with yuv420p needs an even width and height, got {width}x{height}: "
+                "render at an even size"
+            )
+        if not (isinstance(crf, int) and 0 <= crf <= 51):
+            raise ValueError(f"crf must be an integer in 0..51, got {crf!r}")
+        self.size = (width, height)
+        self.audio_path = None if audio is None else Path(audio)
+        self.n_frames = 0
+        self._crf, self._preset = crf, preset
+        self._total, self._quiet = total, quiet
+        self._container = self._tmp = self._audio = self._bar = None
+        self._audio_sent = 0
+        if self.audio_path is not None:
+            # Open (and close) now so a bad audio file fails before any rendering starts.
+            _AudioFeed(self.audio_path).close()
+
+    # -- lifetime -------------------------------------------------------------------------
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+    def open(self):
+        """Create the temporary output and its streams (``with`` does this)."""
+        if self._container is not None:
+            raise RuntimeError(f"{self.path}: video writer is already open")
+        fd, self._tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.stem}.", suffix=".mp4")
+        os.close(fd)
+        try:
+            # +faststart moves the index to the front so players can start before the end.
+            self._container = av.open(self._tmp, mode="w", format="mp4", options={"movflags": "+faststart"})
+            video = self._container.add_stream("libx264", rate=self.fps)
+            video.width, video.height = self.size
+            video.pix_fmt = "yuv420p"
+            video.options = {"crf": str(self._crf), "preset": self._preset}
+            self._video = video
+            if self.audio_path is not None:
+                self._audio = _AudioFeed(self.audio_path)
+                stream = self._container.add_stream("aac", rate=self._audio.rate)
+                stream.codec_context.layout = self._audio.layout
+                stream.codec_context.format = "fltp"
+                self._audio_stream = stream
+            self._bar = progress_bar(total=self._total, desc=self.path.name, unit="frame", quiet=self._quiet)
+        except BaseException:
+            self.abort()
+            raise
+
+    def write(self, frame):
+        """Encode one frame.
+
+        Parameters
+        ----------
+        frame : (H, W, 3) or (H, W, 4) uint8 array
+            RGB (alpha is dropped), row 0 at the top, ``(W, H) == size``.
+        """
+        if self._container is None:
+            raise RuntimeError(f"{self.path}: video writer is not open (use it in a with block)")
+        frame = np.asarray(frame)
+        width, height = self.size
+        if (
+            frame.dtype != np.uint8
+            or frame.ndim != 3
+            or frame.shape[:2] != (height, width)
+            or frame.shape[2] not in (3, 4)
+        ):
+            raise ValueError(
+                f"{self.path}: frame {self.n_frames} must be ({height}, {width}, 3|4) uint8, "
+                f"got {frame.shape} {frame.dtype}"
+            )
+        image = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame[:, :, :3]), format="rgb24")
+        image.pts = self.n_frames
+        image.time_base = 1 / self.fps
+        for packet in self._video.encode(image.reformat(format="yuv420p")):
+            self._container.mux(packet)
+        self.n_frames += 1
+        self._encode_audio_until(self.n_frames)
+        if self._bar is not None:
+            self._bar.update(1)
+
+    def _encode_audio_until(self, n_frames, *, final=False):
+        """Encode audio up to the end of frame ``n_frames - 1`` (whole AAC frames unless final)."""
+        if self._audio is None:
+            return
+        end = int(round(n_frames / self.fps * self._audio.rate))
+        while self._audio_sent < end:
+            n = min(_AAC_FRAME, end - self._audio_sent)
+            if n < _AAC_FRAME and not final:
+                # Keep AAC frames full-size; the short remainder goes out at close.
+                break
+            samples = self._audio.take(n)
+            frame = av.AudioFrame.from_ndarray(samples, format="fltp", layout=self._audio.layout)
+            frame.sample_rate = self._audio.rate
+            frame.pts = self._audio_sent
+            frame.time_base = Fraction(1, self._audio.rate)
+            for packet in self._audio_stream.encode(frame):
+                self._container.mux(packet)
+            self._audio_sent += n
+
+    def close(self):
+        """Flush the encoders, finish the file and move it into place."""
+        if self._container is None:
+            return
+        try:
+            if self.n_frames == 0:
+                raise ValueError(f"{self.path}: no frames were written; refusing to create an empty video")
+            for packet in self._video.encode(None):
+                self._container.mux(packet)
+            if self._audio is not None:
+                self._encode_audio_until(self.n_frames, final=True)
+                for packet in self._audio_stream.encode(None):
+                    self._container.mux(packet)
+            self._container.close()
+            self._container = None
+            os.replace(self._tmp, self.path)
+            self._tmp = None
+        finally:
+            self.abort()
+
+    def abort(self):
+        """Stop without output: close everything and remove the temporary file."""
+        for closer in (self._container, self._audio):
+            if closer is not None:
+                try:
+                    closer.close()
+                except (av.FFmpegError, OSError):
+                    pass  # the file is being discarded; its close error adds nothing
+        self._container = self._audio = None
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        if self._tmp is not None and os.path.exists(self._tmp):
+            os.unlink(self._tmp)
+        self._tmp = None
+
+    @property
+    def duration(self):
+        """Seconds of video written so far, ``n_frames / fps``."""
+        return float(self.n_frames / self.fps)

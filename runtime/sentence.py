@@ -1,0 +1,241 @@
+"""A built-in spoken sentence as a parameter track, so the demo visibly speaks.
+
+A sentence is a list of phonemes (ARPAbet symbols) with durations. Each phoneme maps to a
+viseme: a target value per articulation parameter (SD units, signs as in DESIGN.md) and a
+dominance per parameter. The trajectory follows the coarticulation model of Cohen & Massaro
+(1993): each segment s pulls parameter k toward its target ``T[s, k]`` with a dominance
+
+    D[s, k](t) = a[s, k] * exp(-theta * d_s(t))
+
+where ``d_s(t)`` is the distance in seconds from t to the segment's interval (0 inside it),
+and the value is the dominance-weighted mean of the targets
+
+    alpha_k(t) = sum_s D[s, k](t) T[s, k] / sum_s D[s, k](t).
+
+High dominance (bilabial closure on ``lip_open``, rounding on ``lip_round``) makes a target
+win over its neighbours; low dominance (alveolar and velar consonants on the lips) lets the
+neighbouring vowels show through, which is what coarticulation looks like.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .package import PARAMETER_NAMES
+from .tracks import Track, frame_times
+
+__all__ = ["PHONEME_VISEME", "SENTENCES", "VISEMES", "Segment", "sentence_segments", "sentence_track"]
+
+# Viseme targets in SD units over the six parameters (absent = 0) and the dominance of each
+# parameter (absent = the viseme's "default" dominance). A neutral resting face is all zeros.
+VISEMES = {
+    "rest": {"targets": {}, "dominance": {"default": 1.5}},
+    # p b m: lips pressed together, jaw nearly closed; closure must win on lip_open.
+    "bilabial": {
+        "targets": {"lip_open": -1.5, "jaw_open": -0.5},
+        "dominance": {"default": 0.5, "lip_open": 4.0, "jaw_open": 1.5},
+    },
+    # f v: lower lip tucked under the upper teeth, upper lip slightly raised.
+    "labiodental": {
+        "targets": {"lip_open": -0.8, "jaw_open": -0.3, "lip_raise": 1.0, "lip_round": -0.4},
+        "dominance": {"default": 0.5, "lip_open": 2.5, "lip_raise": 2.0},
+    },
+    # th dh: tongue between the teeth, jaw a little open.
+    "dental": {"targets": {"jaw_open": 0.3, "lip_open": 0.5}, "dominance": {"default": 0.3, "jaw_open": 1.0}},
+    # t d n l: tongue tip; lips free to take the neighbours' shape.
+    "alveolar": {
+        "targets": {"jaw_open": 0.2, "lip_open": 0.3},
+        "dominance": {"default": 0.2, "jaw_open": 0.8},
+    },
+    # s z: teeth close together, lips slightly spread, jaw a bit forward.
+    "sibilant": {
+        "targets": {"jaw_open": -0.4, "lip_open": 0.2, "lip_round": -0.8, "jaw_advance": 0.5},
+        "dominance": {"default": 0.5, "jaw_open": 1.5, "jaw_advance": 1.0},
+    },
+    # k g ng hh: back of the tongue or glottis; mouth shaped by the neighbours.
+    "velar": {"targets": {"jaw_open": 0.6, "lip_open": 0.6}, "dominance": {"default": 0.15, "jaw_open": 0.5}},
+    # r er: lips slightly rounded.
+    "rhotic": {
+        "targets": {"jaw_open": 0.5, "lip_open": 0.4, "lip_round": 0.8},
+        "dominance": {"default": 0.6, "lip_round": 1.0},
+    },
+    # w: strongly rounded and protruded, larynx slightly lowered.
+    "glide_w": {
+        "targets": {"jaw_open": 0.0, "lip_open": 0.1, "lip_round": 2.2, "larynx": -0.5},
+        "dominance": {"default": 0.8, "lip_round": 3.0},
+    },
+    # aa ah ae: open vowels.
+    "open": {"targets": {"jaw_open": 2.0, "lip_open": 1.5, "larynx": 0.2}, "dominance": {"default": 1.0}},
+    # eh: mid front vowel, a little spread.
+    "mid": {"targets": {"jaw_open": 1.1, "lip_open": 1.0, "lip_round": -0.8}, "dominance": {"default": 1.0}},
+    # iy ih: close front vowel, lips spread, larynx a little up.
+    "spread": {
+        "targets": {"jaw_open": 0.3, "lip_open": 0.5, "lip_round": -1.5, "larynx": 0.4},
+        "dominance": {"default": 1.0, "lip_round": 1.5},
+    },
+    # ao ow: rounded mid/open back vowels.
+    "rounded": {
+        "targets": {"jaw_open": 1.2, "lip_open": 1.0, "lip_round": 1.5, "larynx": -0.3},
+        "dominance": {"default": 1.0, "lip_round": 1.5},
+    },
+    # uw: close rounded vowel, lips protruded, larynx lowered.
+    "round_close": {
+        "targets": {"jaw_open": 0.2, "lip_open": 0.3, "lip_round": 2.0, "larynx": -0.6},
+        "dominance": {"default": 1.0, "lip_round": 2.0},
+    },
+    # aw: the open start of the diphthong (the rounded end comes as a following "rounded").
+    "open_round": {
+        "targets": {"jaw_open": 1.8, "lip_open": 1.4, "lip_round": 0.6},
+        "dominance": {"default": 1.0},
+    },
+}
+
+PHONEME_VISEME = {
+    "sil": "rest",
+    ",": "rest",
+    "p": "bilabial",
+    "b": "bilabial",
+    "m": "bilabial",
+    "f": "labiodental",
+    "v": "labiodental",
+    "th": "dental",
+    "dh": "dental",
+    "t": "alveolar",
+    "d": "alveolar",
+    "n": "alveolar",
+    "l": "alveolar",
+    "s": "sibilant",
+    "z": "sibilant",
+    "k": "velar",
+    "g": "velar",
+    "ng": "velar",
+    "hh": "velar",
+    "r": "rhotic",
+    "er": "rhotic",
+    "w": "glide_w",
+    "aa": "open",
+    "ah": "open",
+    "ae": "open",
+    "eh": "mid",
+    "iy": "spread",
+    "ih": "spread",
+    "ao": "rounded",
+    "ow": "rounded",
+    "uw": "round_close",
+    "uh": "round_close",
+    "aw": "open_round",
+}
+
+# Default durations (seconds) by viseme class: vowels longer than consonants.
+_DURATION = {
+    "rest": 0.25,
+    "open": 0.16,
+    "mid": 0.14,
+    "spread": 0.14,
+    "rounded": 0.18,
+    "round_close": 0.17,
+    "open_round": 0.2,
+}
+_CONSONANT_DURATION = 0.09
+_LEAD_REST = 0.3  # seconds of neutral face before the first and after the last phoneme
+
+# Built-in sentences as ARPAbet strings (lower case), "," is a short pause. Chosen for
+# visible visemes: closures (b, m, p), labiodentals (f), rounding (w, ow, uw), spreading (iy),
+# open vowels (aa, ah).
+SENTENCES = {
+    "demo": ("hh eh l ow , b aa b z m ah dh er f eh d m iy ah w ao r m ow t m iy l s uw p , w aw ow"),
+}
+
+# Rate of decay of dominance outside a segment, 1/s: 40 ms (one frame at 25 fps) from a
+# segment its pull has fallen to exp(-1) ~ 0.37 of its value inside. Faster decay reaches the
+# targets more crisply but moves up to ~1 SD per frame; slower blurs the closures.
+_THETA = 25.0
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One phoneme of a sentence: ``phoneme`` (ARPAbet), its ``viseme``, ``start``/``end`` in s."""
+
+    phoneme: str
+    viseme: str
+    start: float
+    end: float
+
+
+def sentence_segments(text_or_name="demo"):
+    """The timed phonemes of a sentence, with rest at both ends.
+
+    Parameters
+    ----------
+    text_or_name : str
+        A key of :data:`SENTENCES`, or space-separated ARPAbet phonemes (keys of
+        :data:`PHONEME_VISEME`, case-insensitive, ``,`` for a pause).
+
+    Returns
+    -------
+    list of Segment
+        Contiguous, starting at 0 with ``_LEAD_REST`` s of rest and ending with the same.
+    """
+    text = SENTENCES.get(text_or_name, text_or_name)
+    phonemes = text.lower().replace(",", " , ").split()
+    if not phonemes:
+        raise ValueError("a sentence needs at least one phoneme, got an empty string")
+    unknown = sorted({p for p in phonemes if p not in PHONEME_VISEME})
+    if unknown:
+        raise ValueError(
+            f"unknown phonemes {unknown} in {text_or_name!r}: expected a sentence name "
+            f"({', '.join(SENTENCES)}) or ARPAbet phonemes among {', '.join(PHONEME_VISEME)}"
+        )
+    segments = [Segment("sil", "rest", 0.0, _LEAD_REST)]
+    t = _LEAD_REST
+    for p in phonemes:
+        viseme = PHONEME_VISEME[p]
+        duration = _DURATION.get(viseme, _CONSONANT_DURATION)
+        segments.append(Segment(p, viseme, t, t + duration))
+        t += duration
+    segments.append(Segment("sil", "rest", t, t + _LEAD_REST))
+    return segments
+
+
+def _targets_and_dominance(segments, names):
+    targets = np.zeros((len(segments), len(names)))
+    dominance = np.zeros((len(segments), len(names)))
+    for s, seg in enumerate(segments):
+        entry = VISEMES[seg.viseme]
+        for k, name in enumerate(names):
+            targets[s, k] = entry["targets"].get(name, 0.0)
+            dominance[s, k] = entry["dominance"].get(name, entry["dominance"]["default"])
+    return targets, dominance
+
+
+def sentence_track(text_or_name="demo", *, fps=25.0):
+    """A smooth six-parameter track that speaks a sentence.
+
+    Parameters
+    ----------
+    text_or_name : str
+        See :func:`sentence_segments`; ``'demo'`` is about 5 s long.
+    fps : float
+        Frame rate of the returned samples.
+
+    Returns
+    -------
+    Track
+        Samples at ``k / fps`` from 0 to the end of the final rest, parameters
+        :data:`runtime.package.PARAMETER_NAMES`, values in SD units within [-3, 3].
+    """
+    segments = sentence_segments(text_or_name)
+    names = PARAMETER_NAMES
+    targets, dominance = _targets_and_dominance(segments, names)
+    t = frame_times(segments[-1].end, fps)
+    start = np.array([s.start for s in segments])
+    end = np.array([s.end for s in segments])
+    # d[i, s]: distance from frame time i to segment s's interval, 0 inside it.
+    d = np.maximum(0.0, np.maximum(start[None, :] - t[:, None], t[:, None] - end[None, :]))
+    # D[i, s, k] = a[s, k] exp(-theta d[i, s]); every frame lies inside some segment, so the
+    # denominator is at least the smallest dominance and never 0.
+    D = dominance[None, :, :] * np.exp(-_THETA * d)[:, :, None]
+    values = np.einsum("isk,sk->ik", D, targets) / D.sum(axis=1)
+    return Track(t, values, names)
