@@ -1,0 +1,78 @@
+"""The tiny interface every headless OpenGL backend implements.
+
+A platform knows how to create one standalone moderngl context and how to release it; nothing
+else. Each backend lives in its own module and imports its native library inside
+:meth:`Platform.create_context`, so a missing library fails only when that backend is asked for
+(the pattern of pyrender's ``platforms/`` and glcontext's backend factories).
+"""
+
+from __future__ import annotations
+
+#: OpenGL version every backend must provide (``#version 330 core`` shaders).
+REQUIRED_GL_VERSION = 330
+
+
+class BackendUnavailableError(RuntimeError):
+    """A headless OpenGL backend cannot create a context on this machine.
+
+    The message names the backend, the native library that failed and the Debian package that
+    provides it, plus the underlying error.
+    """
+
+
+class Platform:
+    """One headless OpenGL backend.
+
+    Subclasses set :attr:`name`, :attr:`library` and :attr:`debian_packages` and implement
+    :meth:`_create`.
+    """
+
+    #: Backend name as accepted by :func:`runtime.platforms.get_platform`.
+    name = ""
+    #: Native library the backend loads (for error messages).
+    library = ""
+    #: Debian/Ubuntu packages that provide that library (for error messages).
+    debian_packages: tuple[str, ...] = ()
+
+    def create_context(self):
+        """Create a standalone moderngl context (OpenGL >= 3.3 core), current on this thread.
+
+        Returns
+        -------
+        moderngl.Context
+
+        Raises
+        ------
+        BackendUnavailableError
+            When moderngl/glcontext or the native library is missing, or the driver refuses to
+            create a 3.3 context.
+        """
+        try:
+            return self._create()
+        except BackendUnavailableError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - re-raised with the install hint, never swallowed
+            raise BackendUnavailableError(self._unavailable_message(exc)) from exc
+
+    def release(self, ctx):
+        """Release a context created by :meth:`create_context` (idempotent).
+
+        Parameters
+        ----------
+        ctx : moderngl.Context
+        """
+        if ctx is not None and not getattr(ctx, "_talkinghead_released", False):
+            ctx.release()
+            ctx._talkinghead_released = True
+
+    def _create(self):
+        raise NotImplementedError
+
+    def _unavailable_message(self, exc):
+        packages = " / ".join(self.debian_packages)
+        return (
+            f"OpenGL backend {self.name!r} is unavailable: could not create an OpenGL "
+            f"{REQUIRED_GL_VERSION // 100}.{REQUIRED_GL_VERSION // 10 % 10} context through "
+            f"{self.library} ({type(exc).__name__}: {exc}). On Debian/Ubuntu install "
+            f"{packages} (apt-get install {' '.join(self.debian_packages)})."
+        )

@@ -1,0 +1,41 @@
+#include "texture_blend.glsl"
+
+// Defines: N_TEXTURES (K), BLEND_PER_FRAGMENT (0: sample the albedo texture the blend pass made
+// this frame; 1: blend the K layers here, see Renderer's texture_blending).
+// Key light + ambient; Lambert plus a little Blinn-Phong so the shape reads. Directions are in
+// view space, so every camera sees the face lit the same way.
+uniform vec3 u_light_direction;   // toward the light, unit
+uniform float u_ambient;
+uniform float u_specular;
+uniform float u_shininess;
+// Image row 0 (v = 1) is at t = 0, so the texture coordinate is (u, 1 - v). Without textures, a
+// plain skin colour.
+uniform sampler2D u_albedo;
+uniform vec3 u_skin_colour;
+
+in vec3 v_position;
+in vec3 v_normal;
+in vec2 v_uv;
+
+out vec4 f_colour;
+
+void main() {
+    vec3 n = normalize(v_normal);
+    // Two-sided: the inside of the mouth and an open neck are seen from behind.
+    if (!gl_FrontFacing) {
+        n = -n;
+    }
+#if N_TEXTURES == 0
+    vec3 albedo = u_skin_colour;
+#elif BLEND_PER_FRAGMENT
+    vec3 albedo = blended_sample(vec2(v_uv.x, 1.0 - v_uv.y)).rgb;
+#else
+    vec3 albedo = texture(u_albedo, vec2(v_uv.x, 1.0 - v_uv.y)).rgb;
+#endif
+    float lambert = max(dot(n, u_light_direction), 0.0);
+    vec3 to_eye = normalize(-v_position);
+    vec3 halfway = normalize(u_light_direction + to_eye);
+    float highlight = lambert > 0.0 ? u_specular * pow(max(dot(n, halfway), 0.0), u_shininess) : 0.0;
+    vec3 colour = albedo * (u_ambient + (1.0 - u_ambient) * lambert) + vec3(highlight);
+    f_colour = vec4(clamp(colour, 0.0, 1.0), 1.0);
+}

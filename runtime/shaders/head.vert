@@ -1,0 +1,20 @@
+// Draw pass. Positions and normals were articulated this frame by the transform-feedback pass
+// (articulation_feedback.vert + articulation.glsl): each vertex once, whatever its valence.
+uniform mat4 u_view;        // world -> view, rigid
+uniform mat4 u_projection;
+
+in vec3 in_position;        // mm
+in vec3 in_normal;          // unit
+in vec2 in_uv;
+
+out vec3 v_position;        // view space, mm
+out vec3 v_normal;          // view space
+out vec2 v_uv;
+
+void main() {
+    vec4 view_position = u_view * vec4(in_position, 1.0);
+    v_position = view_position.xyz;
+    v_normal = mat3(u_view) * in_normal;
+    v_uv = in_uv;
+    gl_Position = u_projection * view_position;
+}
