@@ -1,0 +1,1 @@
+"""Offline builder: turns speaker data (or the phantom) into conformation packages."""
