@@ -23,13 +23,13 @@ destination only once complete, so an error never leaves a half-written image.
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
+
+from runtime.atomic import atomic_path
 
 from .progress import progress_bar
 
@@ -100,22 +100,15 @@ def write_image(path, image, *, dtype=None):
     # Pixels go to the file as given: without this OpenImageIO takes 4-channel data as
     # premultiplied and divides by alpha when writing PNG.
     spec.attribute("oiio:UnassociatedAlpha", 1)
-    # The temporary keeps the extension so tools that look at it see the right format.
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        if not out.open(tmp, spec):
+    # The temporary keeps the extension so OpenImageIO picks the right format.
+    with atomic_path(path) as tmp:
+        if not out.open(str(tmp), spec):
             raise OSError(f"{path}: cannot open for writing: {out.geterror()}")
         ok = out.write_image(image)
         error = out.geterror()
         closed = out.close()
         if not ok or not closed:
             raise OSError(f"{path}: write failed: {error or out.geterror()}")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def read_image(path):

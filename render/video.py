@@ -18,13 +18,13 @@ KeyboardInterrupt, the temporary is removed and no output appears.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from fractions import Fraction
 from pathlib import Path
 
 import av
 import numpy as np
+
+from runtime import atomic
 
 from .progress import progress_bar
 
@@ -121,6 +121,31 @@ class _AudioFeed:
         self._container.close()
 
 
+def audio_duration(path):
+    """Length of the first audio stream of a file, seconds.
+
+    Raises
+    ------
+    FileNotFoundError, AudioInputError
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "audio file not found", str(path))
+    try:
+        with av.open(str(path)) as container:
+            if not container.streams.audio:
+                raise AudioInputError(f"{path}: expected an audio stream, found none")
+            stream = container.streams.audio[0]
+            if stream.duration is not None and stream.time_base is not None:
+                return float(stream.duration * stream.time_base)
+            if container.duration is not None:
+                return container.duration / 1e6
+            # No duration in the header: count the decoded samples.
+            return sum(frame.samples for frame in container.decode(stream)) / stream.codec_context.sample_rate
+    except av.FFmpegError as exc:
+        raise AudioInputError(f"{path}: cannot open as audio: {exc}") from None
+
+
 class VideoWriter:
     """Encode RGB frames to an H.264 MP4, optionally with an audio track.
 
@@ -200,8 +225,7 @@ class VideoWriter:
         """Create the temporary output and its streams (``with`` does this)."""
         if self._container is not None:
             raise RuntimeError(f"{self.path}: video writer is already open")
-        fd, self._tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.stem}.", suffix=".mp4")
-        os.close(fd)
+        self._tmp = str(atomic.reserve(self.path, suffix=".mp4"))
         try:
             # +faststart moves the index to the front so players can start before the end.
             self._container = av.open(self._tmp, mode="w", format="mp4", options={"movflags": "+faststart"})
@@ -287,7 +311,7 @@ class VideoWriter:
                     self._container.mux(packet)
             self._container.close()
             self._container = None
-            os.replace(self._tmp, self.path)
+            atomic.commit(self._tmp, self.path)
             self._tmp = None
         finally:
             self.abort()
@@ -304,8 +328,8 @@ class VideoWriter:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
-        if self._tmp is not None and os.path.exists(self._tmp):
-            os.unlink(self._tmp)
+        if self._tmp is not None:
+            atomic.discard(self._tmp)
         self._tmp = None
 
     @property

@@ -27,8 +27,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
@@ -36,6 +34,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from . import model
+from .atomic import atomic_path
 
 FORMAT_NAME = "talkinghead-conformation"
 FORMAT_VERSION = (1, 0)
@@ -255,16 +254,11 @@ def save_package(package, path):
     _validate_manifest(path, json.loads(manifest_text))
     _validate_values(path, manifest, arrays)
 
-    handle, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(handle, "wb") as raw, zipfile.ZipFile(raw, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+    with atomic_path(path, suffix=".tmp") as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
             zf.writestr(MANIFEST, manifest_text)
             for name, array in arrays.items():
                 zf.writestr(f"{name}.npy", _npy_bytes(array))
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
 
 
 # --------------------------------------------------------------------------------------------

@@ -42,14 +42,13 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path
 from .package import PARAMETER_NAMES
 
 RESAMPLE_METHODS = ("linear", "cubic")
@@ -443,14 +442,9 @@ def write_track(track, path):
         text = json.dumps(doc, allow_nan=False) + "\n"
     else:
         raise ValueError(f"{path}: unsupported track extension: expected .csv or .json, found {suffix!r}")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+    with atomic_path(path, suffix=".tmp") as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="") as f:
             f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 # --------------------------------------------------------------------------------------------

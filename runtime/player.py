@@ -1,0 +1,318 @@
+"""Live streaming: parameter lines in, frames out, paced to the wall clock.
+
+Sources are lines of text (``sys.stdin`` in ``talkinghead stream``):
+
+- JSON lines ``{"t": 0.04, "alpha": {"jaw_open": 1.2}}`` (``t`` in seconds, optional in paced
+  mode; absent parameters are 0), or
+- CSV lines after a header ``t,jaw_open,lip_open,...`` (``time`` is accepted for ``t``).
+
+A line that cannot be used (bad JSON, a non-number, an unknown parameter, NaN) is a
+:class:`StreamWarning` naming its line number, and the stream goes on.
+
+Pacing. In **paced** mode frame ``k`` is due at ``start + k / fps`` on the wall clock; it shows
+the newest pose received by then. When input lags, the last pose is held; when rendering lags
+(a frame finishes after the next one was due) the frames that could not be made in time are
+dropped and counted — a sink that needs a constant frame rate (MP4) repeats the last image in
+their place so the video keeps the wall clock's timing. In **as-fast-as-possible** mode frame
+``k`` shows the pose at stream time ``k / fps`` (the newest sample with ``t <= k / fps``) and is
+rendered as soon as that pose is known; nothing is dropped.
+
+A sink is any object with ``write(image)`` (and optionally ``constant_rate = True``); the CLI
+builds them from ``render`` (MP4, PNG sequence) or uses :class:`RawSink` (raw RGB bytes to a
+binary stream). Stopping (end of input, or :meth:`StreamPlayer.stop` from a signal handler)
+returns normally, so the caller's ``with`` block finalises the output.
+
+The per-frame path allocates nothing: the image buffer is allocated once and rendered into.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class StreamWarning(UserWarning):
+    """A stream line that was skipped (its number and the reason are in the message)."""
+
+
+@dataclass
+class Sample:
+    """One parsed stream line: ``t`` in seconds (None when absent), alpha (P,), when it was read."""
+
+    line: int
+    t: float | None
+    alpha: np.ndarray
+    received: float
+
+
+@dataclass
+class StreamStats:
+    """What a stream run did.
+
+    Attributes
+    ----------
+    frames : int
+        Frames rendered.
+    dropped : int
+        Frames skipped because rendering lagged (paced mode only).
+    lines, skipped : int
+        Lines read, and lines skipped with a warning.
+    latencies : list of float
+        Seconds from reading a line to the end of the first frame that showed it.
+    """
+
+    frames: int = 0
+    dropped: int = 0
+    lines: int = 0
+    skipped: int = 0
+    latencies: list = field(default_factory=list)
+
+
+class LineParser:
+    """Turns stream lines into :class:`Sample` objects for one set of parameters.
+
+    Parameters
+    ----------
+    parameter_names : sequence of str
+        The package's parameters, in order.
+    lo, hi : (P,) float arrays
+        Parameter ranges; values are clamped into them (the count is kept in ``clamped``).
+    """
+
+    def __init__(self, parameter_names, lo, hi, *, clock=time.perf_counter):
+        self.names = tuple(parameter_names)
+        self.index = {name: i for i, name in enumerate(self.names)}
+        self.lo = np.asarray(lo, dtype=np.float64)
+        self.hi = np.asarray(hi, dtype=np.float64)
+        self.clock = clock
+        self.csv_columns = None
+        self.clamped = 0
+
+    def parse(self, number, text):
+        """A Sample, or None for a blank/comment/header line; ValueError for a bad line."""
+        text = text.strip()
+        if not text or text.startswith("#"):
+            return None
+        received = self.clock()
+        if text.startswith("{"):
+            t, values = self._json(text)
+        elif self.csv_columns is None:
+            self._csv_header(text)
+            return None
+        else:
+            t, values = self._csv(text)
+        alpha = np.zeros(len(self.names))
+        for name, value in values.items():
+            if name not in self.index:
+                raise ValueError(f"unknown parameter {name!r} (known: {', '.join(self.names)})")
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+                raise ValueError(f"{name}: expected a finite number, found {value!r}")
+            alpha[self.index[name]] = value
+        if t is not None and (not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t) or t < 0):
+            raise ValueError(f"t: expected a finite time >= 0 in seconds, found {t!r}")
+        outside = (alpha < self.lo) | (alpha > self.hi)
+        if outside.any():
+            self.clamped += int(outside.sum())
+            np.clip(alpha, self.lo, self.hi, out=alpha)
+        return Sample(number, None if t is None else float(t), alpha, received)
+
+    def _json(self, text):
+        try:
+            record = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise ValueError(f"invalid JSON ({error.msg} at column {error.colno})") from None
+        if not isinstance(record, dict) or not isinstance(record.get("alpha", {}), dict):
+            raise ValueError('expected {"t": seconds, "alpha": {"name": value}}')
+        unknown = set(record) - {"t", "alpha"}
+        if unknown:
+            raise ValueError(f"unknown fields {sorted(unknown)} (expected t and alpha)")
+        return record.get("t"), record.get("alpha", {})
+
+    def _csv_header(self, text):
+        columns = [c.strip() for c in text.split(",")]
+        if columns[0] in ("time",):
+            columns[0] = "t"
+        if columns[0] != "t":
+            raise ValueError(f"a CSV stream starts with a header 't,<parameters>', found {text[:60]!r}")
+        for name in columns[1:]:
+            if name not in self.index:
+                raise ValueError(f"unknown parameter column {name!r} (known: {', '.join(self.names)})")
+        self.csv_columns = columns
+
+    def _csv(self, text):
+        fields = [f.strip() for f in text.split(",")]
+        if len(fields) != len(self.csv_columns):
+            raise ValueError(f"expected {len(self.csv_columns)} fields ({','.join(self.csv_columns)}), found {len(fields)}")
+        try:
+            numbers = [float(f) for f in fields]
+        except ValueError:
+            raise ValueError(f"expected numbers, found {text[:60]!r}") from None
+        if not all(math.isfinite(v) for v in numbers):
+            raise ValueError(f"expected finite numbers, found {text[:60]!r}")
+        return numbers[0], dict(zip(self.csv_columns[1:], numbers[1:]))
+
+
+class RawSink:
+    """Raw frames to a binary stream (e.g. ``sys.stdout.buffer``): H*W*C bytes per frame, rows top first."""
+
+    constant_rate = True
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, image):
+        self.stream.write(memoryview(np.ascontiguousarray(image)).cast("B"))
+        self.stream.flush()
+
+
+class StreamPlayer:
+    """Plays lines from a source through a renderer into a sink.
+
+    Parameters
+    ----------
+    renderer : runtime.renderer.Renderer
+        Its ``render(alpha, out=...)`` fills the preallocated image.
+    parser : LineParser
+    fps : float
+        Output frame rate.
+    paced : bool
+        True: follow the wall clock (live). False: as fast as possible, frames at stream time.
+    clock : callable
+        Monotonic seconds (tests pass a fake).
+    """
+
+    def __init__(self, renderer, parser, *, fps=25.0, paced=True, clock=time.perf_counter, sleep=time.sleep):
+        if not fps > 0:
+            raise ValueError(f"fps must be positive, got {fps!r}")
+        self.renderer = renderer
+        self.parser = parser
+        self.fps = float(fps)
+        self.paced = paced
+        self.clock = clock
+        self.sleep = sleep
+        self._stop = threading.Event()
+        width, height = renderer.size
+        self.image = np.empty((height, width, renderer.components), np.uint8)
+        self.stats = StreamStats()
+
+    def stop(self):
+        """Ask the run to finish after the current frame (safe from a signal handler)."""
+        self._stop.set()
+
+    # -------------------------------------------------------------------------------------
+
+    def _reader(self, lines, samples):
+        for number, text in enumerate(lines, 1):
+            if self._stop.is_set():
+                break
+            self.stats.lines += 1
+            try:
+                sample = self.parser.parse(number, text)
+            except ValueError as error:
+                self.stats.skipped += 1
+                warnings.warn(f"stream line {number}: {error}; line skipped", StreamWarning, stacklevel=2)
+                continue
+            if sample is not None:
+                samples.put(sample)
+        samples.put(None)
+
+    def _frame(self, alpha, sink, shown):
+        self.renderer.render(alpha, out=self.image)
+        sink.write(self.image)
+        done = self.clock()
+        for sample in shown:
+            self.stats.latencies.append(done - sample.received)
+        self.stats.frames += 1
+
+    def run(self, lines, sink):
+        """Read ``lines`` (an iterable of str) to the end or until :meth:`stop`; returns StreamStats."""
+        samples = queue.Queue()
+        reader = threading.Thread(target=self._reader, args=(lines, samples), daemon=True)
+        reader.start()
+        if self.paced:
+            self._run_paced(samples, sink)
+        else:
+            self._run_fast(samples, sink)
+        if self.parser.clamped:
+            warnings.warn(f"clamped {self.parser.clamped} stream values to the parameter range", StreamWarning, stacklevel=2)
+        return self.stats
+
+    def _run_paced(self, samples, sink):
+        alpha = np.zeros(len(self.parser.names))
+        period = 1.0 / self.fps
+        start = None
+        k = 0
+        ended = False
+        while not self._stop.is_set() and not ended:
+            # Wait for the first sample before starting the clock, so a slow producer does not
+            # begin the video with dropped frames.
+            if start is None:
+                first = samples.get()
+                if first is None:
+                    return
+                alpha = first.alpha
+                shown = [first]
+                start = self.clock()
+            else:
+                shown = []
+                due = start + k * period
+                while True:
+                    remaining = due - self.clock()
+                    try:
+                        sample = samples.get(timeout=max(remaining, 0.0)) if remaining > 0 else samples.get_nowait()
+                    except queue.Empty:
+                        break
+                    if sample is None:
+                        ended = True
+                        break
+                    alpha = sample.alpha
+                    shown.append(sample)
+                while self.clock() < due and not self._stop.is_set():
+                    self.sleep(min(due - self.clock(), period))
+                if ended and not shown:
+                    break
+            self._frame(alpha, sink, shown)
+            k += 1
+            late = self.clock() - (start + k * period)
+            if late > 0:
+                # Rendering lagged past the next frame's due time: skip the frames missed.
+                missed = int(late // period) + (1 if late % period > 0 else 0)
+                self.stats.dropped += missed
+                if getattr(sink, "constant_rate", False):
+                    for _ in range(missed):
+                        sink.write(self.image)
+                k += missed
+
+    def _run_fast(self, samples, sink):
+        alpha = np.zeros(len(self.parser.names))
+        period = 1.0 / self.fps
+        k = 0
+        pending = []
+        while not self._stop.is_set():
+            sample = samples.get()
+            if sample is None:
+                break
+            t = k * period if sample.t is None else sample.t
+            # Frames strictly before this sample's time hold the previous pose.
+            while (k + 1) * period <= t + 1e-9 and not self._stop.is_set():
+                if k * period < t - 1e-9:
+                    self._frame(alpha, sink, pending)
+                    pending = []
+                    k += 1
+                else:
+                    break
+            alpha = sample.alpha
+            pending.append(sample)
+            if abs(k * period - t) <= 1e-9 or sample.t is None:
+                self._frame(alpha, sink, pending)
+                pending = []
+                k += 1
+        if pending:
+            self._frame(alpha, sink, pending)

@@ -1,0 +1,1 @@
+"""talkinghead command line: the one place that composes runtime, render and conformation."""

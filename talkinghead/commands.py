@@ -1,0 +1,421 @@
+"""Subcommands of ``talkinghead``: each registers its parser and sets ``run`` to its handler.
+
+Heavy imports (moderngl, PyAV, OpenImageIO, the builder) happen inside the handlers, so
+``talkinghead --help`` is instant and a missing optional piece fails only the command that
+needs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from runtime.package import PackageFormatError
+from runtime.platforms.base import BackendUnavailableError
+from runtime.tracks import TrackFormatError
+
+from . import playback
+
+
+class UserError(Exception):
+    """A mistake in what the user asked for: reported in one line, exit status 2."""
+
+
+# What the user can cause; anything else is a bug and keeps its traceback.
+USER_ERRORS = (
+    UserError,
+    PackageFormatError,
+    TrackFormatError,
+    BackendUnavailableError,
+    FileNotFoundError,
+    IsADirectoryError,
+    NotADirectoryError,
+    PermissionError,
+    playback.PlaybackError,
+)
+# User errors of modules that are heavy to import, named so `--help` imports none of them.
+_LAZY_USER_ERRORS = frozenset(
+    {
+        "render.video.AudioInputError",
+        "render.gltf.GltfError",
+        "runtime.mpeg4.Mpeg4Error",
+        "runtime.mpeg4_fap.FapFormatError",
+        "runtime.phonemes.PhonemeFormatError",
+        "conformation.vrml.VrmlError",
+        "conformation.phantom_fdp.FeaturePointError",
+        "talkinghead.cmd_mpeg4.ConvertError",
+    }
+)
+
+
+def is_user_error(error):
+    """True for an error the user caused (bad file, bad value): one line and exit 2."""
+    if isinstance(error, USER_ERRORS):
+        return True
+    return any(f"{cls.__module__}.{cls.__qualname__}" in _LAZY_USER_ERRORS for cls in type(error).__mro__)
+
+
+def version():
+    from runtime import __version__
+
+    return __version__
+
+
+# ---------------------------------------------------------------------------------------------
+# Shared options
+
+
+def _size(text):
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 512x512, found {text!r}") from None
+    if not (16 <= width <= 8192 and 16 <= height <= 8192):
+        raise argparse.ArgumentTypeError(f"expected sizes between 16 and 8192, found {text!r}")
+    return width, height
+
+
+def _colour(text):
+    value = text.lstrip("#")
+    if text == "transparent":
+        return None
+    try:
+        if len(value) != 6:
+            raise ValueError
+        return tuple(int(value[i : i + 2], 16) / 255.0 for i in (0, 2, 4))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected #rrggbb or 'transparent', found {text!r}") from None
+
+
+def _positive(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, found {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, found {text!r}")
+    return value
+
+
+def _add_view_options(parser):
+    group = parser.add_argument_group("view")
+    group.add_argument("--size", type=_size, default=(512, 512), metavar="WxH", help="image size in pixels")
+    group.add_argument(
+        "--camera", choices=("front", "three_quarter", "profile"), default="front", help="camera preset"
+    )
+    group.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=4, help="MSAA samples (0: off)")
+    group.add_argument(
+        "--background", type=_colour, default=(1.0, 1.0, 1.0), metavar="#RRGGBB",
+        help="background colour, or 'transparent' for RGBA output (images only)",
+    )
+    group.add_argument(
+        "--backend", choices=("auto", "egl"), default="auto", help="headless OpenGL backend (auto: EGL first)"
+    )
+
+
+def _view(args):
+    return playback.View(
+        size=args.size, camera=args.camera, samples=args.samples, background=args.background, backend=args.backend
+    )
+
+
+def _add_quiet(parser):
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+# ---------------------------------------------------------------------------------------------
+# demo
+
+
+def register_demo(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "demo",
+        help="write demo.mp4: the phantom speaker saying a sentence",
+        description="Generate the synthetic phantom speaker and make it say the built-in sentence.\n"
+        "Needs no data files and no GPU.",
+        formatter_class=formatter,
+    )
+    parser.add_argument("-o", "--output", type=Path, default=Path("demo.mp4"), help="output video (.mp4)")
+    parser.add_argument("--seed", type=int, default=0, help="phantom anatomy seed")
+    parser.add_argument("--fps", type=_positive, default=25.0, help="frames per second")
+    _add_view_options(parser)
+    _add_quiet(parser)
+    parser.set_defaults(run=run_demo)
+
+
+def run_demo(args):
+    from conformation.phantom import phantom_package
+    from runtime.sentence import sentence_track
+
+    package = phantom_package(args.seed)
+    track = sentence_track("demo", fps=args.fps)
+    result = playback.play(package, track, args.output, fps=args.fps, view=_view(args), quiet=args.quiet)
+    _report(result, args.quiet)
+
+
+# ---------------------------------------------------------------------------------------------
+# play
+
+
+def register_play(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "play",
+        help="render a parameter track on a package to video or images",
+        description="Play a six-parameter track (CSV or JSON, values in SD units) on any package.\n"
+        "OUTPUT is a video (.mp4) or an image sequence pattern (frames/%%05d.png, .exr, .tif).",
+        formatter_class=formatter,
+    )
+    parser.add_argument("package", type=Path, help="conformation package (.cpkg)")
+    parser.add_argument("track", type=Path, nargs="?", help="parameter track (.csv, .json or MPEG-4 .fap)")
+    parser.add_argument(
+        "--phonemes", type=Path, metavar="FILE",
+        help="lip-sync from phoneme timings instead of a track (start end phoneme per line)",
+    )
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output .mp4 or image pattern")
+    parser.add_argument("--audio", type=Path, help="audio to mux (WAV or anything FFmpeg decodes); cut or padded to the video")
+    parser.add_argument("--fps", type=_positive, default=25.0, help="output frame rate")
+    parser.add_argument(
+        "--interpolation", choices=("linear", "cubic"), default="cubic",
+        help="resampling to the frame rate; cubic is monotone (never overshoots)",
+    )
+    _add_view_options(parser)
+    _add_quiet(parser)
+    parser.set_defaults(run=run_play)
+
+
+def run_play(args):
+    from runtime.package import load_package
+
+    from . import cmd_mpeg4
+
+    if (args.track is None) == (args.phonemes is None):
+        raise UserError("give either a TRACK or --phonemes FILE")
+    package = load_package(args.package)
+    track = cmd_mpeg4.read_any_track(args.track or args.phonemes, package=package, fps=args.fps)
+    duration = None
+    if args.phonemes is not None and args.audio is not None:
+        from render.video import audio_duration
+
+        # Phoneme timings may end before the recording does: keep the video as long as the speech.
+        duration = max(track.duration, audio_duration(args.audio))
+    result = playback.play(
+        package, track, args.output, fps=args.fps, view=_view(args), audio=args.audio,
+        interpolation=args.interpolation, duration=duration, quiet=args.quiet,
+    )
+    _report(result, args.quiet)
+
+
+def _report(result, quiet):
+    if not quiet:
+        print(f"wrote {result.output}: {result.frames} frames, {result.duration:.2f} s at {result.fps:g} fps"
+              f" ({result.seconds:.1f} s, {result.frames / max(result.seconds, 1e-9):.0f} frames/s)")
+
+
+# ---------------------------------------------------------------------------------------------
+# stream
+
+
+def register_stream(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "stream",
+        help="render parameter lines from stdin live",
+        description="Read JSON lines {\"t\": 0.04, \"alpha\": {\"jaw_open\": 1.2}} (or CSV lines after a header\n"
+        "t,jaw_open,...) from stdin and render them, paced to the wall clock. When input lags the\n"
+        "last pose is held; when rendering lags frames are dropped and counted. End of input,\n"
+        "Ctrl-C or SIGTERM finish the output cleanly. -o - writes raw RGB frames (W*H*3 bytes each,\n"
+        "rows top first) to stdout, e.g. | ffplay -f rawvideo -pixel_format rgb24 -video_size 512x512 -",
+        formatter_class=formatter,
+    )
+    parser.add_argument("package", type=Path, help="conformation package (.cpkg)")
+    parser.add_argument("-o", "--output", required=True, help="output .mp4, image pattern, or - for raw RGB on stdout")
+    parser.add_argument("--fps", type=_positive, default=25.0, help="output frame rate")
+    parser.add_argument(
+        "--as-fast-as-possible", action="store_true",
+        help="do not pace to the wall clock: frame k shows the pose at stream time k/fps",
+    )
+    _add_view_options(parser)
+    _add_quiet(parser)
+    parser.set_defaults(run=run_stream)
+
+
+def run_stream(args):
+    import signal
+    import statistics
+
+    from runtime.package import load_package
+
+    package = load_package(args.package)
+    previous = {}
+
+    def hook(player):
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda *_: player.stop())
+
+    try:
+        stats = playback.stream(
+            package, sys.stdin, args.output, fps=args.fps, view=_view(args), paced=not args.as_fast_as_possible,
+            quiet=args.quiet, on_player=hook,
+        )
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    if not args.quiet:
+        latency = ""
+        if stats.latencies:
+            ms = sorted(1000 * v for v in stats.latencies)
+            latency = f", latency median {statistics.median(ms):.1f} ms, p99 {ms[min(len(ms) - 1, int(0.99 * len(ms)))]:.1f} ms"
+        print(
+            f"stream: {stats.frames} frames, {stats.dropped} dropped, {stats.lines} lines ({stats.skipped} skipped){latency}",
+            file=sys.stderr,
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# render
+
+
+def register_render(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "render",
+        help="render one pose to an image",
+        description="Render a package at one parameter vector, e.g.\n"
+        "  talkinghead render speaker.cpkg --param jaw_open=2 --param lip_round=-1 -o frame.png",
+        formatter_class=formatter,
+    )
+    parser.add_argument("package", type=Path, help="conformation package (.cpkg)")
+    parser.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="parameter value in SD units (repeatable)"
+    )
+    parser.add_argument("-o", "--output", type=Path, required=True, help="image file (.png, .exr, .tif, ...)")
+    _add_view_options(parser)
+    parser.set_defaults(run=run_render)
+
+
+def run_render(args):
+    from runtime.package import load_package
+
+    package = load_package(args.package)
+    values = {}
+    for item in args.param:
+        name, sep, text = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            values[name.strip()] = float(text)
+        except ValueError:
+            raise UserError(f"--param: expected NAME=VALUE such as jaw_open=2, found {item!r}") from None
+    try:
+        alpha = package.alpha_vector(values)
+    except KeyError as error:
+        raise UserError(f"--param: {error.args[0]}") from None
+    playback.render_still(package, alpha, args.output, view=_view(args))
+
+
+# ---------------------------------------------------------------------------------------------
+# info
+
+
+def register_info(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "info", help="summarise a package", description="Print a readable summary of a conformation package.",
+        formatter_class=formatter,
+    )
+    parser.add_argument("package", type=Path, help="conformation package (.cpkg)")
+    parser.set_defaults(run=run_info)
+
+
+def run_info(args):
+    from runtime.package import load_package
+
+    print(playback.describe(load_package(args.package), args.package))
+
+
+# ---------------------------------------------------------------------------------------------
+# phantom
+
+
+def register_phantom(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "phantom",
+        help="write a synthetic speaker with known ground truth",
+        description="Generate the phantom speaker (anatomy from --seed) and write its package, with M and A\n"
+        "fitted to the phantom's true motion and three convex key textures.",
+        formatter_class=formatter,
+    )
+    parser.add_argument("--seed", type=int, default=0, help="anatomy seed")
+    parser.add_argument("--texture-size", type=int, default=512, help="texture width and height in texels")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="package to write (.cpkg)")
+    parser.set_defaults(run=run_phantom)
+
+
+def run_phantom(args):
+    from conformation.phantom import phantom_package
+    from conformation.phantom_fdp import with_mpeg4
+    from runtime.package import save_package
+
+    if not 16 <= args.texture_size <= 8192:
+        raise UserError(f"--texture-size: expected 16..8192 texels, found {args.texture_size}")
+    package = with_mpeg4(phantom_package(args.seed, texture_size=args.texture_size))
+    save_package(package, args.output)
+    print(f"wrote {args.output}: {package.speaker}, {package.n_vertices} vertices, {len(package.faces)} faces")
+
+
+def register_match(subparsers, formatter):
+    from . import cmd_match
+
+    cmd_match.add_parser(subparsers)
+
+
+# ---------------------------------------------------------------------------------------------
+# diff
+
+
+def register_diff(subparsers, formatter):
+    from render.compare import DEFAULT_THRESHOLDS as t
+
+    parser = subparsers.add_parser(
+        "diff",
+        help="compare two images (idiff's verdicts and exit codes)",
+        description="Compare image A with image B through OpenImageIO. Exit status: 0 pass, 1 warn,\n"
+        "2 fail, 3 size mismatch, 4 file error. Errors are in [0, 1] channel units.",
+        formatter_class=formatter,
+    )
+    parser.add_argument("a", type=Path, help="image A (e.g. the golden image)")
+    parser.add_argument("b", type=Path, help="image B (e.g. the new render)")
+    parser.add_argument("--fail", type=float, default=t.fail, help="per-pixel failure threshold")
+    parser.add_argument("--failpercent", type=float, default=t.failpercent, help="%% of pixels allowed over --fail")
+    parser.add_argument("--hardfail", type=float, default=t.hardfail, help="any pixel over this fails")
+    parser.add_argument("--warn", type=float, default=t.warn, help="per-pixel warning threshold")
+    parser.add_argument("--warnpercent", type=float, default=t.warnpercent, help="%% of pixels allowed over --warn")
+    parser.add_argument("-o", "--output", type=Path, help="write a diff image here when the images differ")
+    parser.set_defaults(run=run_diff)
+
+
+def run_diff(args):
+    from render.compare import compare_files, with_overrides
+
+    thresholds = with_overrides(
+        fail=args.fail, failpercent=args.failpercent, hardfail=args.hardfail, warn=args.warn, warnpercent=args.warnpercent
+    )
+    comparison = compare_files(args.a, args.b, thresholds=thresholds, diff_path=args.output)
+    print(comparison.line())
+    return comparison.status
+
+
+def register_convert(subparsers, formatter):
+    from . import cmd_mpeg4
+
+    cmd_mpeg4.register_convert(subparsers, formatter)
+
+
+def register_export(subparsers, formatter):
+    from . import cmd_mpeg4
+
+    cmd_mpeg4.register_export(subparsers, formatter)
+
+
+REGISTRY = (
+    register_demo, register_play, register_stream, register_render, register_info, register_phantom,
+    register_convert, register_export, register_match, register_diff,
+)

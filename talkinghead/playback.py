@@ -1,0 +1,205 @@
+"""Playback pipelines that compose runtime (package, tracks, renderer) with render (outputs)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+IMAGE_SUFFIXES = (".png", ".exr", ".tif", ".tiff", ".jpg", ".jpeg")
+
+
+class PlaybackError(ValueError):
+    """A playback request that cannot be carried out as given (bad output name, no frames)."""
+
+
+@dataclass(frozen=True)
+class View:
+    """How to look at the head: the renderer options shared by ``play``, ``render`` and ``demo``."""
+
+    size: tuple = (512, 512)
+    camera: str = "front"
+    samples: int = 4
+    background: tuple | None = (1.0, 1.0, 1.0)  # None: transparent RGBA
+    backend: str = "auto"
+
+    def renderer(self, package, *, allow_transparent=True):
+        from runtime.renderer import Renderer
+
+        transparent = self.background is None
+        if transparent and not allow_transparent:
+            raise PlaybackError("a transparent background needs an image output (.png, .exr, .tif), not video")
+        return Renderer(
+            package, size=self.size, camera=self.camera, samples=self.samples,
+            background=None if transparent else self.background, transparent=transparent, backend=self.backend,
+        )
+
+
+@dataclass(frozen=True)
+class PlayResult:
+    output: Path
+    frames: int
+    fps: float
+    duration: float
+    seconds: float
+    clamped: int
+
+
+def _is_video(output):
+    return Path(output).suffix.lower() in (".mp4", ".m4v", ".mov")
+
+
+def _open_sink(output, *, fps, size, audio, total, quiet):
+    from render.images import ImageSequenceWriter
+    from render.video import VideoWriter
+
+    text = str(output)
+    if _is_video(output):
+        return VideoWriter(output, fps=fps, size=size, audio=audio, total=total, quiet=quiet)
+    if Path(text).suffix.lower() in IMAGE_SUFFIXES:
+        if audio is not None:
+            raise PlaybackError(f"{output}: --audio needs a video output (.mp4)")
+        if "%" not in text:
+            raise PlaybackError(f"{output}: an image sequence needs a frame field such as frames/%05d.png")
+        return ImageSequenceWriter(output, total=total, quiet=quiet)
+    raise PlaybackError(f"{output}: expected an .mp4 video or an image pattern such as frames/%05d.png")
+
+
+def play(package, track, output, *, fps=25.0, view=View(), audio=None, interpolation="cubic", duration=None,
+         quiet=False):
+    """Render ``track`` on ``package`` into a video or an image sequence.
+
+    Parameters
+    ----------
+    package : runtime.package.ConformationPackage
+    track : runtime.tracks.Track
+        Any parameter order; parameters the package lacks are an error, absent ones are 0.
+    output : str or Path
+        ``.mp4`` (H.264, yuv420p) or an image pattern with one ``%05d`` field.
+    fps : float
+        Output frame rate; the track is resampled to it.
+    view : View
+    audio : Path, optional
+        Muxed into the video, cut or padded to its length.
+    interpolation : {'linear', 'cubic'}
+    duration : float, optional
+        Seconds of video; default the track's duration (the last pose holds beyond it).
+    quiet : bool
+        No progress bar.
+
+    Returns
+    -------
+    PlayResult
+    """
+    from runtime.tracks import clamp, resample
+
+    if audio is not None and not Path(audio).is_file():
+        raise FileNotFoundError(2, "no such audio file", str(audio))
+    track = track.with_parameters(package.parameter_names)
+    frames = resample(track, fps, method=interpolation, duration=duration)
+    lo = [p.min for p in package.parameters]
+    hi = [p.max for p in package.parameters]
+    frames, clamped = clamp(frames, lo, hi)
+    started = time.perf_counter()
+    with view.renderer(package, allow_transparent=not _is_video(output)) as renderer:
+        height, width = view.size[1], view.size[0]
+        # One image buffer for the whole run: the renderer reads back into it every frame.
+        image = np.empty((height, width, renderer.components), np.uint8)
+        with _open_sink(output, fps=fps, size=view.size, audio=audio, total=frames.n_samples, quiet=quiet) as sink:
+            for alpha in frames.values:
+                renderer.render(alpha, out=image)
+                sink.write(image)
+    return PlayResult(
+        output=Path(output), frames=frames.n_samples, fps=fps, duration=frames.n_samples / fps,
+        seconds=time.perf_counter() - started, clamped=clamped,
+    )
+
+
+def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=False, on_player=None):
+    """Render stream lines (JSON lines or CSV) live into a video, images or raw RGB on stdout.
+
+    Parameters
+    ----------
+    package : ConformationPackage
+    lines : iterable of str
+        The source, e.g. ``sys.stdin``.
+    output : str or Path
+        ``.mp4``, an image pattern, or ``-`` for raw RGB frames (H*W*3 bytes each) on stdout.
+    paced : bool
+        Follow the wall clock (drop frames when late) or render as fast as possible.
+    on_player : callable, optional
+        Called with the :class:`runtime.player.StreamPlayer` before it runs (the CLI hooks
+        SIGINT/SIGTERM to its ``stop`` so the output is finalised).
+
+    Returns
+    -------
+    runtime.player.StreamStats
+    """
+    import contextlib
+    import sys
+
+    from runtime.player import LineParser, RawSink, StreamPlayer
+
+    parser = LineParser(package.parameter_names, [p.min for p in package.parameters], [p.max for p in package.parameters])
+    raw = str(output) == "-"
+    with view.renderer(package, allow_transparent=not raw and not _is_video(output)) as renderer:
+        player = StreamPlayer(renderer, parser, fps=fps, paced=paced)
+        if on_player is not None:
+            on_player(player)
+        if raw:
+            sink = contextlib.nullcontext(RawSink(sys.stdout.buffer))
+        else:
+            sink = _open_sink(output, fps=fps, size=view.size, audio=None, total=None, quiet=quiet)
+        with sink as opened:
+            return player.run(lines, opened)
+
+
+def render_still(package, alpha, output, *, view=View()):
+    """Render one pose to an image file (any format OpenImageIO writes)."""
+    from render.images import write_image
+
+    if Path(output).suffix.lower() not in IMAGE_SUFFIXES:
+        raise PlaybackError(f"{output}: expected an image file ({', '.join(IMAGE_SUFFIXES)})")
+    with view.renderer(package) as renderer:
+        write_image(output, renderer.render(alpha))
+
+
+def describe(package, path=None):
+    """A readable multi-line summary of a package (``talkinghead info``)."""
+    lines = []
+    title = f"{path}: " if path is not None else ""
+    lines.append(f"{title}speaker {package.speaker!r}")
+    extent = package.mean.max(axis=0) - package.mean.min(axis=0)
+    lines.append(
+        f"  mesh        {package.n_vertices} vertices, {len(package.faces)} faces, "
+        f"{extent[0]:.0f} x {extent[1]:.0f} x {extent[2]:.0f} {package.units}"
+    )
+    lines.append(f"  parameters  {package.n_parameters} (SD units)")
+    for p, mode in zip(package.parameters, package.basis):
+        travel = float(np.linalg.norm(mode, axis=1).max())
+        lines.append(
+            f"    {p.name:<12} [{p.min:+.1f}, {p.max:+.1f}]  max travel {travel:.1f} {package.units}/SD"
+            + (f"  {p.description}" if p.description else "")
+        )
+    if package.textures is None:
+        lines.append("  textures    none")
+    else:
+        k, h, w, c = package.textures.images.shape
+        lines.append(
+            f"  textures    {k} x {w}x{h} {'RGBA' if c == 4 else 'RGB'} {package.textures.images.dtype}, "
+            f"mode {package.textures.mode}"
+        )
+    for label, entries in (("landmarks", package.landmarks), ("fdp points", package.fdp), ("fleshpoints", package.fleshpoints)):
+        if entries:
+            names = ", ".join(list(entries)[:6]) + (", ..." if len(entries) > 6 else "")
+            lines.append(f"  {label:<11} {len(entries)}: {names}")
+    if package.fapu:
+        lines.append("  fapu        " + ", ".join(f"{k} {v:.4g}" for k, v in package.fapu.items()))
+    if package.provenance:
+        lines.append("  provenance")
+        for key, value in package.provenance.items():
+            text = value if isinstance(value, str) else repr(value)
+            lines.append(f"    {key}: {text if len(text) <= 100 else text[:97] + '...'}")
+    return "\n".join(lines)

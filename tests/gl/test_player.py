@@ -1,0 +1,143 @@
+"""Live streaming: line parsing, pacing, holding the last pose, dropping frames when late."""
+
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+from runtime.player import LineParser, RawSink, StreamPlayer, StreamWarning
+
+NAMES = ("jaw_open", "lip_round", "lip_open", "lip_raise", "jaw_advance", "larynx")
+
+
+class ListSink:
+    """Keeps a copy of every image written (the player reuses one buffer)."""
+
+    def __init__(self, constant_rate=False, delay=0.0):
+        self.images = []
+        self.constant_rate = constant_rate
+        self.delay = delay
+
+    def write(self, image):
+        self.images.append(image.copy())
+        if self.delay:
+            time.sleep(self.delay)
+
+
+def parser():
+    return LineParser(NAMES, np.full(6, -3.0), np.full(6, 3.0))
+
+
+def json_line(t, **alpha):
+    import json
+
+    return json.dumps({"t": t, "alpha": alpha})
+
+
+def test_parser_reads_json_and_csv_and_clamps():
+    p = parser()
+    sample = p.parse(1, json_line(0.04, jaw_open=1.5, lip_open=9))
+    assert sample.t == 0.04 and sample.alpha.tolist() == [1.5, 0, 3.0, 0, 0, 0] and p.clamped == 1
+    c = parser()
+    assert c.parse(1, "t,lip_round,jaw_open") is None
+    assert c.parse(2, "0.5, -1, 2").alpha.tolist() == [2, -1, 0, 0, 0, 0]
+    for bad, message in (
+        ("{oops", "invalid JSON"),
+        (json_line(0.1, smile=1), "unknown parameter 'smile'"),
+        ('{"t": -1, "alpha": {}}', "finite time >= 0"),
+        ('{"t": 0, "alpha": {"jaw_open": "x"}}', "finite number"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            parser().parse(3, bad)
+    with pytest.raises(ValueError, match="expected 3 fields"):
+        c.parse(3, "0.1,2")
+
+
+def test_fast_mode_renders_one_frame_per_sample_exactly(make_renderer, package):
+    renderer = make_renderer(package, size=(48, 48))
+    alphas = [np.array([0.4 * k, -0.2 * k, 0.1 * k, 0, 0, 0]) for k in range(6)]
+    lines = [json_line(k / 25, **dict(zip(NAMES, a.tolist()))) for k, a in enumerate(alphas)]
+    sink = ListSink()
+    stats = StreamPlayer(renderer, parser(), fps=25, paced=False).run(lines, sink)
+    assert stats.frames == 6 and stats.dropped == 0 and len(stats.latencies) == 6
+    for image, alpha in zip(sink.images, alphas):
+        np.testing.assert_array_equal(image, renderer.render(alpha))
+    assert not np.array_equal(sink.images[0], sink.images[-1])
+
+
+def test_fast_mode_holds_the_pose_across_gaps(make_renderer, package):
+    renderer = make_renderer(package, size=(32, 32))
+    lines = [json_line(0.0, jaw_open=0), json_line(0.2, jaw_open=2)]  # frames 1..4 hold pose 0
+    sink = ListSink()
+    stats = StreamPlayer(renderer, parser(), fps=25, paced=False).run(lines, sink)
+    assert stats.frames == 6
+    for image in sink.images[1:5]:
+        np.testing.assert_array_equal(image, sink.images[0])
+    assert not np.array_equal(sink.images[5], sink.images[0])
+
+
+def test_malformed_line_warns_with_its_number_and_the_stream_goes_on(make_renderer, package):
+    renderer = make_renderer(package, size=(32, 32))
+    lines = [json_line(0.0), "{broken", json_line(0.04, lip_open=1), "", json_line(0.08, lip_open=2)]
+    sink = ListSink()
+    with pytest.warns(StreamWarning, match=r"stream line 2: invalid JSON"):
+        stats = StreamPlayer(renderer, parser(), fps=25, paced=False).run(lines, sink)
+    assert stats.frames == 3 and stats.skipped == 1 and stats.lines == 5
+
+
+def slow_source(lines, pause):
+    for line in lines:
+        yield line
+        time.sleep(pause)
+
+
+def test_paced_mode_holds_the_last_pose_when_input_lags(make_renderer, package):
+    renderer = make_renderer(package, size=(32, 32))
+    lines = [json_line(None, jaw_open=0), json_line(None, jaw_open=2)]
+    sink = ListSink()
+    stats = StreamPlayer(renderer, parser(), fps=50, paced=True).run(slow_source(lines, 0.25), sink)
+    # Two poses, ~0.5 s of input at 50 fps: many frames, each one of the two poses.
+    assert stats.frames >= 6
+    first, last = sink.images[0], sink.images[-1]
+    assert not np.array_equal(first, last)
+    assert all(np.array_equal(im, first) or np.array_equal(im, last) for im in sink.images)
+
+
+def test_paced_mode_drops_frames_when_rendering_lags(make_renderer, package):
+    renderer = make_renderer(package, size=(32, 32))
+    lines = [json_line(None, jaw_open=k / 10) for k in range(12)]
+    sink = ListSink(constant_rate=True, delay=0.1)  # a sink 2.5x slower than 25 fps
+    stats = StreamPlayer(renderer, parser(), fps=25, paced=True).run(slow_source(lines, 0.01), sink)
+    assert stats.dropped > 0
+    # A constant-rate sink gets the last image again for every dropped frame.
+    assert len(sink.images) == stats.frames + stats.dropped
+
+
+def test_raw_sink_writes_rgb_bytes_rows_top_first(make_renderer, package):
+    import io
+
+    renderer = make_renderer(package, size=(40, 24))
+    buffer = io.BytesIO()
+    StreamPlayer(renderer, parser(), fps=25, paced=False).run([json_line(0.0, jaw_open=1)], RawSink(buffer))
+    expected = renderer.render(np.array([1.0, 0, 0, 0, 0, 0]))
+    assert buffer.getvalue() == expected.tobytes() and len(buffer.getvalue()) == 40 * 24 * 3
+
+
+def test_stop_ends_the_run_cleanly(make_renderer, package):
+    renderer = make_renderer(package, size=(32, 32))
+    player = StreamPlayer(renderer, parser(), fps=25, paced=False)
+
+    def endless():
+        k = 0
+        while True:
+            if k == 5:
+                player.stop()
+            yield json_line(k / 25)
+            k += 1
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        stats = player.run(endless(), ListSink())
+    # The endless source stops being read, and the run returns instead of hanging.
+    assert stats.frames <= 8 and stats.lines <= 6
