@@ -26,7 +26,8 @@ import numpy as np
 from .package import PARAMETER_NAMES
 from .tracks import Track, frame_times
 
-__all__ = ["PHONEME_VISEME", "SENTENCES", "VISEMES", "Segment", "sentence_segments", "sentence_track"]
+__all__ = ["PHONEME_VISEME", "SENTENCES", "VISEMES", "Segment", "coarticulate", "sentence_segments",
+           "sentence_track"]
 
 # Viseme targets in SD units over the six parameters (absent = 0) and the dominance of each
 # parameter (absent = the viseme's "default" dominance). A neutral resting face is all zeros.
@@ -199,15 +200,62 @@ def sentence_segments(text_or_name="demo"):
     return segments
 
 
-def _targets_and_dominance(segments, names):
+def _targets_and_dominance(segments, names, visemes=None):
+    visemes = VISEMES if visemes is None else visemes
     targets = np.zeros((len(segments), len(names)))
     dominance = np.zeros((len(segments), len(names)))
     for s, seg in enumerate(segments):
-        entry = VISEMES[seg.viseme]
+        try:
+            entry = visemes[seg.viseme]
+        except KeyError:
+            raise ValueError(f"segment {seg.phoneme!r} at {seg.start:.3f} s: unknown viseme {seg.viseme!r}; "
+                             f"expected one of {', '.join(visemes)}") from None
+        default = entry.get("dominance", {}).get("default", 1.0)
         for k, name in enumerate(names):
             targets[s, k] = entry["targets"].get(name, 0.0)
-            dominance[s, k] = entry["dominance"].get(name, entry["dominance"]["default"])
+            dominance[s, k] = entry.get("dominance", {}).get(name, default)
     return targets, dominance
+
+
+def coarticulate(segments, times, *, names=PARAMETER_NAMES, visemes=None, theta=_THETA):
+    """Parameter values at ``times`` from timed viseme segments (Cohen & Massaro 1993).
+
+    ``alpha_k(t) = sum_s D[s, k](t) T[s, k] / sum_s D[s, k](t)`` with
+    ``D[s, k](t) = a[s, k] exp(-theta d_s(t))`` (module docstring).
+
+    Parameters
+    ----------
+    segments : sequence of Segment
+        Their ``viseme`` names key ``visemes``; together they should cover ``times`` (a time
+        far from every segment is pulled toward the targets of the nearest ones all the same).
+    times : (N,) float array, seconds
+    names : sequence of str
+        Parameters (columns of the result); absent from a viseme's targets = 0.
+    visemes : dict, optional
+        Viseme name -> ``{"targets": {name: SD}, "dominance": {"default": a, name: a}}``;
+        default :data:`VISEMES`.
+    theta : float
+        Decay rate of dominance outside a segment, 1/s.
+
+    Returns
+    -------
+    (N, len(names)) float64, SD units
+    """
+    if not segments:
+        raise ValueError("coarticulation needs at least one segment")
+    names = tuple(names)
+    targets, dominance = _targets_and_dominance(segments, names, visemes)
+    t = np.asarray(times, dtype=np.float64)
+    start = np.array([s.start for s in segments])
+    end = np.array([s.end for s in segments])
+    # d[i, s]: distance from frame time i to segment s's interval, 0 inside it.
+    d = np.maximum(0.0, np.maximum(start[None, :] - t[:, None], t[:, None] - end[None, :]))
+    # Subtracting each frame's smallest distance rescales numerator and denominator alike
+    # (the ratio is unchanged) and keeps exp() from underflowing to 0/0 far from all segments.
+    d = d - d.min(axis=1, keepdims=True)
+    # D[i, s, k] = a[s, k] exp(-theta d[i, s]); the nearest segment has weight a > 0.
+    D = dominance[None, :, :] * np.exp(-theta * d)[:, :, None]
+    return np.einsum("isk,sk->ik", D, targets) / D.sum(axis=1)
 
 
 def sentence_track(text_or_name="demo", *, fps=25.0):
@@ -227,15 +275,5 @@ def sentence_track(text_or_name="demo", *, fps=25.0):
         :data:`runtime.package.PARAMETER_NAMES`, values in SD units within [-3, 3].
     """
     segments = sentence_segments(text_or_name)
-    names = PARAMETER_NAMES
-    targets, dominance = _targets_and_dominance(segments, names)
     t = frame_times(segments[-1].end, fps)
-    start = np.array([s.start for s in segments])
-    end = np.array([s.end for s in segments])
-    # d[i, s]: distance from frame time i to segment s's interval, 0 inside it.
-    d = np.maximum(0.0, np.maximum(start[None, :] - t[:, None], t[:, None] - end[None, :]))
-    # D[i, s, k] = a[s, k] exp(-theta d[i, s]); every frame lies inside some segment, so the
-    # denominator is at least the smallest dominance and never 0.
-    D = dominance[None, :, :] * np.exp(-_THETA * d)[:, :, None]
-    values = np.einsum("isk,sk->ik", D, targets) / D.sum(axis=1)
-    return Track(t, values, names)
+    return Track(t, coarticulate(segments, t, names=PARAMETER_NAMES), PARAMETER_NAMES)

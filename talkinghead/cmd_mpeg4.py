@@ -1,0 +1,132 @@
+"""MPEG-4 subcommands: ``convert`` (tracks <-> .fap, phonemes -> track) and ``export`` (glTF).
+
+``read_any_track`` is what ``play`` uses for a ``.fap`` track or ``--phonemes FILE``.
+Heavy imports happen inside the handlers (see :mod:`talkinghead.commands`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+TRACK_SUFFIXES = (".csv", ".json")
+PHONEME_SUFFIXES = (".txt", ".tsv", ".lab")
+
+
+class ConvertError(ValueError):
+    """A conversion the user asked for cannot be done (format, missing --package)."""
+
+
+def mpeg4_package(package):
+    """The package with FDP points and FAPUs: picked from its geometry when it has none."""
+    from conformation.phantom_fdp import MOUTH_FDP, with_mpeg4
+
+    if all(name in package.fdp for name in MOUTH_FDP) and {"MNS", "MW"} <= set(package.fapu):
+        return package
+    return with_mpeg4(package)
+
+
+def read_any_track(path, *, package=None, fps=25.0):
+    """A parameter track from a CSV/JSON track, a ``.fap`` stream or a phoneme timing file.
+
+    Parameters
+    ----------
+    path : Path
+    package : ConformationPackage, optional
+        Needed for ``.fap`` (FAPs are feature-point displacements of a face); gives the
+        parameter names and viseme overrides otherwise.
+    fps : float
+        Frame rate of a phoneme track.
+
+    Returns
+    -------
+    runtime.tracks.Track
+    """
+    from runtime.tracks import read_track
+
+    suffix = Path(path).suffix.lower()
+    names = None if package is None else package.parameter_names
+    if suffix in TRACK_SUFFIXES:
+        return read_track(path, parameters=names)
+    if suffix == ".fap":
+        from runtime.mpeg4 import faps_to_track, read_fap
+
+        if package is None:
+            raise ConvertError(f"{path}: a .fap stream becomes a track through a package: give --package PKG")
+        return faps_to_track(read_fap(path), mpeg4_package(package))
+    if suffix in PHONEME_SUFFIXES:
+        from runtime.phonemes import phoneme_track
+
+        return phoneme_track(path, fps=fps, package=package)
+    raise ConvertError(f"{path}: unsupported input {suffix!r}: expected .csv, .json, .fap or a phoneme "
+                       f"file ({', '.join(PHONEME_SUFFIXES)})")
+
+
+def register_convert(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "convert",
+        help="convert between parameter tracks (CSV, JSON) and MPEG-4 FAP streams (.fap)",
+        description="Convert IN to OUT, formats by extension: .csv and .json parameter tracks, .fap\n"
+        "MPEG-4 FAP streams (through --package: FAPs are feature-point displacements of that face),\n"
+        "and phoneme timing files (.txt as Crystal TTVS writes them, .tsv 'start end phoneme') as input.",
+        formatter_class=formatter,
+    )
+    parser.add_argument("input", type=Path, help="track, .fap stream or phoneme file")
+    parser.add_argument("output", type=Path, help="track (.csv, .json) or .fap stream")
+    parser.add_argument("--package", type=Path, help="conformation package (.cpkg); needed for .fap")
+    parser.add_argument("--fps", type=float, default=25.0, help="frame rate of a .fap output or a phoneme track")
+    parser.set_defaults(run=run_convert)
+
+
+def run_convert(args):
+    from runtime.package import load_package
+    from runtime.tracks import write_track
+
+    if not args.fps > 0:
+        raise ConvertError(f"--fps: expected a positive number, found {args.fps}")
+    package = load_package(args.package) if args.package else None
+    track = read_any_track(args.input, package=package, fps=args.fps)
+    suffix = args.output.suffix.lower()
+    if suffix in TRACK_SUFFIXES:
+        write_track(track, args.output)
+        what = f"{track.n_samples} samples, {track.duration:.2f} s"
+    elif suffix == ".fap":
+        from runtime.mpeg4 import track_to_faps, write_fap
+
+        if package is None:
+            raise ConvertError(f"{args.output}: a .fap stream is made through a package: give --package PKG")
+        stream = track_to_faps(track, mpeg4_package(package), fps=args.fps)
+        write_fap(stream, args.output)
+        what = f"{stream.n_frames} frames at {stream.fps:g} fps, {int(stream.mask[0].sum())} FAPs"
+    else:
+        raise ConvertError(f"{args.output}: unsupported output {suffix!r}: expected .csv, .json or .fap")
+    print(f"wrote {args.output}: {what}")
+    return 0
+
+
+def register_export(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "export",
+        help="export a package as glTF 2.0 (.glb) for avatar applications",
+        description="Write the package as one binary glTF: mesh, UVs, base texture, one morph target per\n"
+        "parameter (weight 1 = +1 SD) and, with --track, the track as a morph-weight animation.\n"
+        "Units are metres (glTF's).",
+        formatter_class=formatter,
+    )
+    parser.add_argument("package", type=Path, help="conformation package (.cpkg)")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output .glb")
+    parser.add_argument("--track", type=Path, help="track to animate: .csv, .json, .fap or a phoneme file")
+    parser.set_defaults(run=run_export)
+
+
+def run_export(args):
+    from render.gltf import write_glb
+    from runtime.package import load_package
+
+    if args.output.suffix.lower() != ".glb":
+        raise ConvertError(f"{args.output}: expected a .glb output (binary glTF)")
+    package = load_package(args.package)
+    track = read_any_track(args.track, package=package) if args.track else None
+    write_glb(package, args.output, track=track)
+    extra = f", animation {track.duration:.2f} s" if track is not None else ""
+    print(f"wrote {args.output}: {package.n_vertices} vertices, {package.n_parameters} morph targets{extra}")
+    return 0
