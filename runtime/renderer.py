@@ -132,6 +132,8 @@ def _check_package(package):
             raise ValueError(
                 f"package.textures.weights must be ({images.shape[0]}, {basis.shape[0] + 1}), got {weights.shape}"
             )
+        if not np.all(np.isfinite(weights)):
+            raise ValueError("package.textures.weights contains NaN or inf")
         if textures.mode not in ("linear", "convex"):
             raise ValueError(f"package.textures.mode must be 'linear' or 'convex', got {textures.mode!r}")
 
@@ -188,19 +190,20 @@ class Renderer:
         colour, as resolving MSAA over a zero background gives. Exclusive with ``background``.
     texture_blending : {'auto', 'per_texel', 'per_fragment'}
         Where the K textures are blended: once per frame at texture resolution into one
-        albedo texture (``per_texel``), or K filtered samples in each fragment
-        (``per_fragment``). ``auto`` picks per_fragment when the image has fewer than half as
+        albedo texture (``per_texel``; mipmapped only when the image has fewer pixels than the
+        texture has texels), or K mipmapped samples in each fragment (``per_fragment``). ``auto`` picks per_fragment when the image has fewer than half as
         many pixels as a texture has texels (measured on llvmpipe; both give the same colours
         up to filtering and 8-bit rounding).
     cull_back_faces : bool
         Skip triangles facing away from the camera (default). Turn off for meshes with holes
         one can look into (the shader lights back faces with the flipped normal).
-    backend : {'egl', 'auto'}
+    backend : {'egl', 'osmesa', 'auto'}
         Headless backend when the renderer makes its own context (see
         :func:`runtime.platforms.get_platform`).
     context : moderngl.Context, optional
         A host application's context; then ``backend`` is ignored and the context is neither
-        made current nor released by the renderer.
+        made current nor released by the renderer (it must be current when the renderer is
+        used).
     framebuffer : moderngl.Framebuffer, optional
         Default target of :meth:`draw` (the host's); :meth:`render` always uses the
         renderer's own offscreen framebuffer.
@@ -380,7 +383,9 @@ class Renderer:
         # samples (u, 1 - v).
         self._texture_array = self._keep(ctx.texture_array((w, h, k), c, images.tobytes(), dtype=dtype))
         self._texture_array.build_mipmaps()
-        self._texture_array.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        # Bilinear in the nearest mip level: trilinear costs a sixth of a 512 x 512 frame on
+        # llvmpipe (K layers per fragment) for no visible gain on a face.
+        self._texture_array.filter = (moderngl.LINEAR_MIPMAP_NEAREST, moderngl.LINEAR)
         self._texture_array.repeat_x = False
         self._texture_array.repeat_y = False
         self._blend_program = self._keep(ctx.program(
@@ -391,7 +396,13 @@ class Renderer:
         _set_uniform(self._blend_program, "u_size", (float(w), float(h)))
         self._blend_vao = self._keep(ctx.vertex_array(self._blend_program, []))
         self._albedo = self._keep(ctx.texture((w, h), 4))
-        self._albedo.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        # Mipmaps only where the image minifies the texture (fewer pixels than texels): building
+        # them costs as much as a third of a 1024 x 1024 frame on llvmpipe, and bilinear
+        # filtering is enough at about one texel per pixel.
+        width, height = self.size
+        self._albedo_mipmaps = width * height < w * h
+        self._albedo.filter = ((moderngl.LINEAR_MIPMAP_LINEAR if self._albedo_mipmaps else moderngl.LINEAR),
+                               moderngl.LINEAR)
         self._albedo.repeat_x = False
         self._albedo.repeat_y = False
         self._blend_fbo = self._keep(ctx.framebuffer([self._albedo]))
@@ -420,7 +431,8 @@ class Renderer:
         self.ctx.enable_only(moderngl.NOTHING)
         self._texture_array.use(location=1)
         self._blend_vao.render(moderngl.TRIANGLES, vertices=3)
-        self._albedo.build_mipmaps()
+        if self._albedo_mipmaps:
+            self._albedo.build_mipmaps()
         self._blended_weights = weights
 
     def _build_framebuffers(self):

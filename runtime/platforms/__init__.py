@@ -15,9 +15,10 @@ __all__ = ["BACKENDS", "BackendUnavailableError", "Platform", "get_platform"]
 # name -> (module, class); a module is imported only when its backend is asked for.
 _BACKENDS = {
     "egl": ("runtime.platforms.egl", "EGLPlatform"),
+    "osmesa": ("runtime.platforms.osmesa", "OSMesaPlatform"),
 }
-# 'auto' tries these in order (osmesa goes after egl once it exists).
-_AUTO_ORDER = ("egl",)
+# 'auto' tries these in order.
+_AUTO_ORDER = ("egl", "osmesa")
 
 #: Names accepted by :func:`get_platform`.
 BACKENDS = tuple(_BACKENDS) + ("auto",)
@@ -56,9 +57,8 @@ def get_platform(backend="auto"):
 
     Parameters
     ----------
-    backend : {'egl', 'auto'}
-        ``'auto'`` tries EGL first (then OSMesa, once that backend exists) when a context is
-        created.
+    backend : {'egl', 'osmesa', 'auto'}
+        ``'auto'`` tries EGL first, then OSMesa, when a context is created.
 
     Returns
     -------

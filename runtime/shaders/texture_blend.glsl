@@ -20,7 +20,7 @@ vec4 blended_texel(ivec2 texel) {
     return clamp(colour, 0.0, 1.0);
 }
 
-// sum_k w_k T_k filtered (trilinear) at texture coordinate st = (u, 1 - v), clipped to [0, 1].
+// sum_k w_k T_k filtered (mipmapped) at texture coordinate st = (u, 1 - v), clipped to [0, 1].
 vec4 blended_sample(vec2 st) {
     vec4 colour = vec4(0.0);
     for (int k = 0; k < N_TEXTURES; ++k) {

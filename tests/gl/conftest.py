@@ -174,6 +174,27 @@ def make_renderer(gl_context):
 
 
 @pytest.fixture
+def make_own_renderer():
+    """Factory for renderers that create their own context with a given backend (skips when
+    that backend is unavailable); each is released after the test."""
+    from runtime.renderer import Renderer
+
+    made = []
+
+    def make(pkg, backend, **kwargs):
+        try:
+            renderer = Renderer(pkg, backend=backend, **kwargs)
+        except BackendUnavailableError as exc:
+            pytest.skip(str(exc))
+        made.append(renderer)
+        return renderer
+
+    yield make
+    for renderer in made:
+        renderer.release()
+
+
+@pytest.fixture
 def own_context_renderer(package):
     """A renderer that creates (and releases) its own EGL context: the default path."""
     from runtime.renderer import Renderer

@@ -194,11 +194,14 @@ def test_blending_paths_agree(make_renderer, package):
     alpha = np.random.default_rng(9).normal(size=6)
     per_texel = make_renderer(package, size=(96, 96), texture_blending="per_texel").render(alpha)
     per_fragment = make_renderer(package, size=(96, 96), texture_blending="per_fragment").render(alpha)
-    # Same geometry and weights; only the filtering order (blend then filter vs filter then
-    # blend) and the albedo texture's 8-bit rounding differ.
-    difference = np.abs(per_texel.astype(int) - per_fragment.astype(int))
-    assert difference.max() <= 4
+    # Same geometry and weights; the albedo texture's 8-bit rounding differs everywhere (<= 1
+    # level after lighting, up to a few), filtering only near the silhouette (per_fragment
+    # uses the source mipmaps where the sphere is seen at a grazing angle; this image has more
+    # pixels than the texture has texels, so the albedo texture has none).
+    difference = np.abs(per_texel.astype(int) - per_fragment.astype(int)).max(axis=-1)
+    assert np.mean(difference > 4) < 0.02
     assert difference.mean() < 0.5
+    assert difference.max() <= 32
 
 
 def test_auto_blending_choice(make_renderer, package):
@@ -214,3 +217,19 @@ def test_culling_does_not_change_a_closed_head(make_renderer, package):
     both = make_renderer(package, size=(96, 96), cull_back_faces=False).render(alpha)
     # The sphere is closed: back faces are always behind front faces.
     assert np.mean(np.any(culled != both, axis=-1)) < 0.002
+
+
+def test_backends_agree(make_own_renderer, package):
+    egl = make_own_renderer(package, "egl", size=(64, 64))
+    osmesa = make_own_renderer(package, "osmesa", size=(64, 64))
+    alpha = np.random.default_rng(12).normal(size=6)
+    a, b = egl.render(alpha), osmesa.render(alpha)
+    with egl.ctx:
+        egl_name = egl.ctx.info["GL_RENDERER"]
+    with osmesa.ctx:
+        osmesa_name = osmesa.ctx.info["GL_RENDERER"]
+    if egl_name == osmesa_name:
+        # The same rasteriser behind both window-system layers: the same bits.
+        np.testing.assert_array_equal(a, b)
+    else:
+        assert np.mean(np.any(a != b, axis=-1)) < 0.05

@@ -24,9 +24,10 @@ def test_unavailable_backend_names_library_and_debian_package():
 
 
 def test_get_platform_names():
-    assert "auto" in BACKENDS and "egl" in BACKENDS
+    assert set(BACKENDS) == {"egl", "osmesa", "auto"}
     assert isinstance(get_platform("egl"), EGLPlatform)
-    assert get_platform("auto").order[0] == "egl"
+    assert get_platform("osmesa").debian_packages == ("libosmesa6",)
+    assert get_platform("auto").order == ("egl", "osmesa")
     assert EGLPlatform.debian_packages == ("libegl1", "libegl-mesa0")
     with pytest.raises(ValueError, match="backend must be one of"):
         get_platform("vulkan")
