@@ -244,6 +244,7 @@ class Renderer:
         self._platform = None
         self._owns_context = context is None
         self._objects = []
+        self._depth_fbo = None  # made on the first render_depth()
         self._released = False
         if context is None:
             self._platform = get_platform(backend)
@@ -598,6 +599,38 @@ class Renderer:
         # GL's row 0 is the bottom: one flipped copy gives row 0 = top.
         np.copyto(out, self._staging[::-1])
         return out
+
+    def render_depth(self, alpha):
+        """Linear depth of the head at alpha, for comparison with an independent renderer.
+
+        Drawn into the renderer's own (multisampled) framebuffer and blitted into a depth
+        texture, as glBlitFramebuffer resolves depth: one sample per pixel, no averaging across
+        surfaces. That is how pyrender and most tools read depth, so on one driver both see the
+        same sample position.
+
+        Returns
+        -------
+        (H, W) float32 array
+            Distance along the camera's viewing axis in mm; ``inf`` where no surface is.
+            Row 0 is the top.
+        """
+        self._check_alive()
+        ctx = self.ctx
+        with self._bound_restored():
+            if self._depth_fbo is None:
+                colour = self._keep(ctx.renderbuffer(self.size, 4))
+                self._depth_texture = self._keep(ctx.depth_texture(self.size))
+                self._depth_fbo = self._keep(ctx.framebuffer([colour], self._depth_texture))
+            self._draw_into(self._draw_fbo, alpha, clear=True)
+            ctx.copy_framebuffer(self._depth_fbo, self._draw_fbo)
+            window = np.frombuffer(self._depth_texture.read(), dtype=np.float32)
+        width, height = self.size
+        window = window.reshape(height, width)[::-1]
+        # Window depth d in [0, 1] -> NDC z = 2d - 1 -> eye-space distance (perspective inverse).
+        near, far = self.camera.near, self.camera.far
+        z_ndc = 2.0 * window.astype(np.float64) - 1.0
+        distance = 2.0 * far * near / ((far + near) - z_ndc * (far - near))
+        return np.where(window < 1.0, distance, np.inf).astype(np.float32)
 
     def articulate(self, alpha):
         """Read back the GPU's articulated positions and normals (transform feedback).

@@ -110,7 +110,8 @@ def _add_view_options(parser):
         help="background colour, or 'transparent' for RGBA output (images only)",
     )
     group.add_argument(
-        "--backend", choices=("auto", "egl"), default="auto", help="headless OpenGL backend (auto: EGL first)"
+        "--backend", choices=("auto", "egl", "osmesa"), default="auto",
+        help="headless OpenGL backend (auto: EGL, then OSMesa)",
     )
 
 

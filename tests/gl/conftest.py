@@ -108,10 +108,11 @@ def sphere_package(*, n_lat=32, n_lon=64, texture_mode="convex", texture_size=(6
     )
 
 
-@pytest.fixture(scope="session")
-def gl_context():
-    """The shared standalone EGL context (skips when EGL is unavailable, with the reason)."""
-    platform = get_platform("egl")
+@pytest.fixture(scope="session", params=["egl", "osmesa"])
+def gl_context(request):
+    """The shared standalone context, once per backend: every GL test runs on EGL and on
+    OSMesa (each skips with the reason when its backend is unavailable)."""
+    platform = get_platform(request.param)
     try:
         ctx = platform.create_context()
     except BackendUnavailableError as exc:

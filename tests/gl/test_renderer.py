@@ -144,6 +144,9 @@ def test_draw_into_host_framebuffer_equals_render(gl_context, make_renderer, pac
     resolved = gl_context.simple_framebuffer((80, 60), components=3)
     try:
         renderer.draw(alpha, framebuffer=host)
+        # A host binds its own framebuffer around the blit: moderngl's blit re-binds what is
+        # bound, and re-binding OSMesa's single-buffered framebuffer 0 there is GL_INVALID_ENUM.
+        resolved.use()
         gl_context.copy_framebuffer(resolved, host)
         image = np.frombuffer(resolved.read(components=3), dtype=np.uint8).reshape(60, 80, 3)[::-1]
     finally:
