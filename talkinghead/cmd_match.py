@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 __all__ = ["add_parser", "run"]
 
@@ -100,7 +101,8 @@ def run(args):
                 "settings": {"symmetric": args.symmetric, "rw": args.rw, "linear": args.linear,
                              "levels": args.levels, "distance": args.distance}})
     save_mesh(args.output, result.vertices, result.faces)
-    atomic_write(args.report, lambda tmp: open(tmp, "w").write(json.dumps(doc, indent=1)))
+    text = json.dumps(doc, indent=1)
+    atomic_write(args.report, lambda tmp: Path(tmp).write_text(text))
     dist_mm = rep.source_distances * args.units_scale
     if args.histogram:
         write_histogram(args.histogram, dist_mm[rep.source_used])
