@@ -275,3 +275,14 @@ def test_alpha_vector_names_unknown_parameters():
     np.testing.assert_array_equal(package.alpha_vector({"lip_open": 2}), [0, 0, 2, 0, 0, 0])
     with pytest.raises(KeyError, match="unknown parameter 'smile'"):
         package.alpha_vector({"smile": 1})
+
+
+@pytest.mark.parametrize("corrupt", list(CORRUPTIONS), ids=lambda f: f.__name__[8:])
+def test_cli_reports_each_corruption_in_one_line_with_exit_2(saved, corrupt, capsys):
+    from talkinghead.cli import main
+
+    corrupt(saved)
+    assert main(["info", str(saved)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("talkinghead info: error: ") and err.count("\n") == 1 and "Traceback" not in err
+    assert str(saved) in err
