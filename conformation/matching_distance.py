@@ -139,7 +139,7 @@ def closest_on_triangles(a, b, c, p):
     return bary
 
 
-def _face_normals(vertices, faces):
+def face_normals(vertices, faces):
     n = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
                  vertices[faces[:, 2]] - vertices[faces[:, 0]])
     length = np.linalg.norm(n, axis=1, keepdims=True)
@@ -167,7 +167,7 @@ class ExactSurface:
     def __init__(self, vertices, faces, *, candidates=8):
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
-        self.normals = _face_normals(self.vertices, self.faces)
+        self.normals = face_normals(self.vertices, self.faces)
         tri = self.vertices[self.faces]
         # Samples: the 3 corners, 3 edge midpoints and the centroid of every triangle, each
         # labelled with its triangle, so a KD-tree query returns candidate triangles directly.

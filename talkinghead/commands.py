@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from runtime.package import PackageFormatError
@@ -45,6 +46,9 @@ _LAZY_USER_ERRORS = frozenset(
         "conformation.vrml.VrmlError",
         "conformation.phantom_fdp.FeaturePointError",
         "talkinghead.cmd_mpeg4.ConvertError",
+        "conformation.sessions.SessionError",
+        "conformation.mocap.MocapFormatError",
+        "conformation.build.BuildError",
     }
 )
 
@@ -146,10 +150,15 @@ def register_demo(subparsers, formatter):
 
 
 def run_demo(args):
-    from conformation.phantom import phantom_package
+    from conformation.build import build_phantom_speaker
     from runtime.sentence import sentence_track
 
-    package = phantom_package(args.seed)
+    # The real pipeline: a phantom motion-capture session, built into a package, then played.
+    started = time.perf_counter()
+    package = build_phantom_speaker(args.seed, quiet=args.quiet)
+    if not args.quiet:
+        print(f"built {package.speaker} from a phantom session: {package.n_vertices} vertices "
+              f"({time.perf_counter() - started:.1f} s)")
     track = sentence_track("demo", fps=args.fps)
     result = playback.play(package, track, args.output, fps=args.fps, view=_view(args), quiet=args.quiet)
     _report(result, args.quiet)
@@ -346,7 +355,12 @@ def register_phantom(subparsers, formatter):
     )
     parser.add_argument("--seed", type=int, default=0, help="anatomy seed")
     parser.add_argument("--texture-size", type=int, default=512, help="texture width and height in texels")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="package to write (.cpkg)")
+    target = parser.add_mutually_exclusive_group(required=True)
+    target.add_argument("-o", "--output", type=Path, help="package to write (.cpkg)")
+    target.add_argument(
+        "--session", type=Path, metavar="DIR",
+        help="write a phantom motion-capture session (C3D, session.toml, ground-truth alpha) instead",
+    )
     parser.set_defaults(run=run_phantom)
 
 
@@ -355,6 +369,11 @@ def run_phantom(args):
     from conformation.phantom_fdp import with_mpeg4
     from runtime.package import save_package
 
+    if args.session is not None:
+        from .cmd_build import write_phantom_session
+
+        print(write_phantom_session(args.session, args.seed))
+        return
     if not 16 <= args.texture_size <= 8192:
         raise UserError(f"--texture-size: expected 16..8192 texels, found {args.texture_size}")
     package = with_mpeg4(phantom_package(args.seed, texture_size=args.texture_size))
@@ -416,7 +435,19 @@ def register_export(subparsers, formatter):
     cmd_mpeg4.register_export(subparsers, formatter)
 
 
+def register_build(subparsers, formatter):
+    from . import cmd_build
+
+    cmd_build.register_build(subparsers, formatter)
+
+
+def register_track(subparsers, formatter):
+    from . import cmd_build
+
+    cmd_build.register_track(subparsers, formatter)
+
+
 REGISTRY = (
     register_demo, register_play, register_stream, register_render, register_info, register_phantom,
-    register_convert, register_export, register_match, register_diff,
+    register_build, register_track, register_convert, register_export, register_match, register_diff,
 )

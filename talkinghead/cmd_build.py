@@ -1,0 +1,104 @@
+"""``talkinghead build``, ``talkinghead track`` and the phantom session writer (issue #5).
+
+Examples::
+
+    talkinghead phantom --session sess --seed 3          # (wired by the lead: write_phantom_session)
+    talkinghead build sess -o speaker.cpkg --report report.html
+    talkinghead build ../shared/data/facecap-session -o facecap.cpkg \\
+        --generic ../shared/data/leeperrysmith/LeePerrySmith.glb \\
+        --landmarks ../shared/data/leeperrysmith/landmarks.json \\
+        --texture ../shared/data/leeperrysmith/Map-COL.jpg --report facecap.html
+    talkinghead track speaker.cpkg sess/markers.c3d -o track.csv
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["register_build", "register_track", "run_build", "run_track", "write_phantom_session"]
+
+
+def register_build(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "build",
+        help="build a conformation package from a motion-capture session",
+        description="Guided PCA of the session's fleshpoints (six articulation parameters), the generic\n"
+        "mesh matched to the neutral frame and to every frame, then M and A by regression.\n"
+        "SESSION is a folder with session.toml, or a folder with one .c3d/.trc/.csv and groups.json\n"
+        "(then --generic and --landmarks are required).",
+        formatter_class=formatter,
+    )
+    parser.add_argument("session", type=Path, help="session folder")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="package to write (.cpkg)")
+    parser.add_argument("--generic", type=Path, help="generic mesh (.npz, .glb, .obj, .ply ...)")
+    parser.add_argument("--landmarks", type=Path, help="landmark JSON of the generic mesh")
+    parser.add_argument("--texture", type=Path, help="colour image for the generic mesh's UVs (if not embedded)")
+    parser.add_argument("--report", type=Path, help="write an HTML report here")
+    parser.add_argument("--levels", type=int, default=1,
+                        help="lattice levels of the neutral match (0: similarity only; more levels follow the\n"
+                        "coarse fleshpoint surface more closely, and its creases with it)")
+    parser.add_argument("--max-gap", type=int, help="longest gap (frames) to interpolate")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(run=run_build)
+
+
+def run_build(args):
+    from conformation.build import (
+        BuildSettings,
+        build_session,
+        load_generic,
+        write_report,
+    )
+    from conformation.sessions import load_session
+    from runtime.package import save_package
+
+    session = load_session(args.session, generic=args.generic, landmarks=args.landmarks, max_gap=args.max_gap)
+    if session.generic_mesh is None or session.generic_landmarks is None:
+        from .commands import UserError
+
+        raise UserError(f"{args.session}: no generic mesh: give --generic MESH --landmarks JSON")
+    generic = load_generic(session.generic_mesh, session.generic_landmarks, texture=args.texture)
+    result = build_session(session, generic, settings=BuildSettings(levels=args.levels), quiet=args.quiet)
+    save_package(result.package, args.output)
+    if args.report:
+        write_report(result, args.report)
+    s = result.summary
+    print(f"wrote {args.output}: {', '.join(result.model.names)}; variance explained "
+          f"{100 * result.model.explained:.1f} %; fleshpoint reconstruction mean "
+          f"{s['fleshpoint_reconstruction_mm']['mean']:.2f} mm; {s['total_s']:.1f} s")
+
+
+def register_track(subparsers, formatter):
+    parser = subparsers.add_parser(
+        "track",
+        help="estimate articulation parameters per frame from motion capture",
+        description="Fit M + A alpha to each frame's markers (labelled as the package's fleshpoints,\n"
+        "head motion removed with its skull markers) and write the track (CSV or JSON).",
+        formatter_class=formatter,
+    )
+    parser.add_argument("package", type=Path, help="conformation package with fleshpoints (.cpkg)")
+    parser.add_argument("mocap", type=Path, help="motion capture (.c3d, .trc, .csv)")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="track to write (.csv or .json)")
+    parser.set_defaults(run=run_track)
+
+
+def run_track(args):
+    from conformation.build import track_mocap
+    from conformation.mocap import read_mocap
+    from runtime.package import load_package
+    from runtime.tracks import write_track
+
+    package = load_package(args.package)
+    track, info = track_mocap(package, read_mocap(args.mocap))
+    write_track(track, args.output)
+    print(f"wrote {args.output}: {info['frames']} frames from {info['points']} points; fit RMS "
+          f"{info['fit_rms_mm']:.2f} mm")
+
+
+def write_phantom_session(folder, seed=0, *, n_frames=60):
+    """``talkinghead phantom --session DIR --seed N``: write a phantom session; returns a summary line."""
+    from conformation.phantom_session import write_phantom_session as write
+
+    info = write(folder, seed, n_frames=n_frames)
+    return (f"wrote session {folder}: {len(info['beads'].labels)} points, {n_frames} frames, "
+            f"{len(info['frame_labels'])} labelled; ground truth in {Path(folder) / 'truth.npz'}")

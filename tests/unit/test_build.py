@@ -1,0 +1,110 @@
+"""The builder end to end on a small phantom session (known truth), the CLI, and the real session."""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conformation.build import BuildSettings, build_session, load_generic, track_mocap
+from conformation.mocap import read_mocap
+from conformation.phantom import make_phantom
+from conformation.phantom_session import write_phantom_session
+from conformation.sessions import SessionError, load_session
+from conformation.transfer import place
+from runtime.package import PARAMETER_NAMES, load_package, save_package
+
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+
+
+@pytest.fixture(scope="module")
+def phantom_build(tmp_path_factory):
+    root = tmp_path_factory.mktemp("phantom")
+    ph = make_phantom(1)
+    info = write_phantom_session(root / "train", 1, n_frames=40, n_face=150, phantom=ph, with_textures=False)
+    held = write_phantom_session(root / "held", 1, n_frames=24, n_face=150, phantom=ph, with_textures=False,
+                                 trajectory_seed=101)
+    session = load_session(root / "train")
+    generic = load_generic(session.generic_mesh, session.generic_landmarks)
+    result = build_session(session, generic, settings=BuildSettings(linear=None, levels=0))
+    return ph, info, held, session, result, root
+
+
+def test_session_reads_groups_gaps_and_removes_head_motion(phantom_build):
+    _ph, _info, _, session, _, _ = phantom_build
+    assert {"lips", "lip_contour", "jaw", "chin", "throat", "skull"} <= set(session.groups)
+    assert len(session.groups["lip_contour"]) == 30
+    assert len(session.gaps) == 4 and all(g.action == "interpolated" for g in session.gaps)
+    # Head motion up to several degrees is removed down to the noise (0.2 mm per coordinate).
+    assert session.head_motion.summary()["rotation_max_deg"] > 2
+    clean = np.load(Path(session.root) / "truth.npz")["clean"]
+    assert np.sqrt(np.nanmean((session.points - clean) ** 2)) < 0.4
+    assert session.frame_labels[0] == "neutral" and "a" in session.frame_labels.values()
+
+
+def test_guided_pca_matches_the_phantom_truth(phantom_build):
+    _, info, _, _, result, _ = phantom_build
+    m = result.model
+    assert m.names == list(PARAMETER_NAMES)
+    assert m.explained > 0.95
+    corr = [np.corrcoef(m.scores[:, k], info["alpha"][:, k])[0, 1] for k in range(6)]
+    assert min(corr) > 0.9, corr                     # signs by rule: every correlation positive
+
+
+def test_package_round_trip_places_markers_and_tracks_held_out_frames(phantom_build, tmp_path):
+    ph, _, held, session, result, root = phantom_build
+    save_package(result.package, tmp_path / "s.cpkg")
+    pk = load_package(tmp_path / "s.cpkg")
+    assert set(pk.fleshpoints) == set(session.labels) and set(session.skull) <= set(pk.fleshpoints)
+    # Markers placed from M + A alpha reproduce the training frames.
+    loc = np.array([pk.fleshpoints[s] for s in session.labels])
+    placed = place(pk.articulate(result.model.scores), pk.faces, loc[:, 0].astype(int), loc[:, 1:])
+    assert np.mean(np.linalg.norm(placed - session.points, axis=-1)) < 1.0
+    track, _info = track_mocap(pk, read_mocap(root / "held" / "markers.c3d"))
+    truth = held["alpha"]
+    for k in (0, 1, 2, 5):
+        assert np.corrcoef(track.values[:, k], truth[:, k])[0, 1] > 0.95
+    err = np.linalg.norm(pk.articulate(track.values) - ph.shape(truth), axis=-1)
+    assert err.mean() < 1.0
+
+
+def test_cli_build_and_track(phantom_build, tmp_path):
+    from talkinghead.cmd_build import register_build, register_track
+
+    _, _, _, _, _, root = phantom_build
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    register_build(sub, argparse.HelpFormatter)
+    register_track(sub, argparse.HelpFormatter)
+    args = parser.parse_args(["build", str(root / "train"), "-o", str(tmp_path / "p.cpkg"), "--levels", "0", "-q"])
+    args.run(args)
+    args = parser.parse_args(["track", str(tmp_path / "p.cpkg"), str(root / "held" / "markers.c3d"),
+                              "-o", str(tmp_path / "t.csv")])
+    args.run(args)
+    header = (tmp_path / "t.csv").read_text().splitlines()[0]
+    assert header == "time," + ",".join(PARAMETER_NAMES)
+
+
+def test_landmark_naming_an_absent_point_is_refused(phantom_build, tmp_path):
+    write_phantom_session(tmp_path, 1, n_frames=16, n_face=60, with_textures=False, phantom=phantom_build[0])
+    text = (tmp_path / "session.toml").read_text().replace('pronasale = "pronasale"', 'pronasale = "nose_tip"')
+    (tmp_path / "session.toml").write_text(text)
+    with pytest.raises(SessionError, match="nose_tip"):
+        load_session(tmp_path)
+
+
+@pytest.mark.skipif(not (DATA / "facecap-session" / "markers.c3d").is_file() or
+                    not (DATA / "leeperrysmith" / "LeePerrySmith.glb").is_file(),
+                    reason="../shared/data/facecap-session or leeperrysmith is absent")
+def test_real_session_builds_on_the_scanned_head():
+    lee = DATA / "leeperrysmith"
+    session = load_session(DATA / "facecap-session", generic=lee / "LeePerrySmith.glb",
+                           landmarks=lee / "landmarks.json")
+    assert len(session.gaps) > 0 and session.head_motion.summary()["rotation_max_deg"] > 3
+    result = build_session(session, load_generic(session.generic_mesh, session.generic_landmarks))
+    s = result.summary
+    assert result.model.names == list(PARAMETER_NAMES[:5]) and "larynx skipped" in s["notes"][0]
+    assert result.model.explained > 0.95
+    assert 40 < s["generic"]["scale_to_mm"] < 65          # the scan is in ~5 cm units
+    assert s["fleshpoint_reconstruction_mm"]["mean"] < 2.0
+    assert s["neutral_match"]["landmarks"]["mean"] < 2.0
