@@ -50,6 +50,7 @@ PARAMETER_DESCRIPTIONS = {
 }
 # A npy header is at most 64 KiB (format 2.0); anything past header + data is foreign content.
 _MAX_NPY_HEADER = 65536 + 16
+_READ_CHUNK = 1 << 20
 
 
 class PackageFormatError(ValueError):
@@ -369,6 +370,34 @@ def _read_member(path, zf, name, *, limit):
     return data
 
 
+def _read_member_into(path, zf, name, *, limit):
+    """Like :func:`_read_member`, but decompressed straight into one preallocated buffer.
+
+    ``ZipFile.read`` concatenates decompressed chunks (peaking near three times a texture's
+    size); reading into a buffer of the declared size keeps the one copy the array will use.
+    """
+    info = zf.getinfo(name)
+    if info.file_size > limit:
+        raise PackageFormatError(path, name, f"at most {limit} bytes", f"{info.file_size} bytes (larger than declared)")
+    buffer = bytearray(info.file_size)
+    view = memoryview(buffer)
+    filled = 0
+    try:
+        with zf.open(info) as stream:
+            while filled < len(buffer):
+                # Bounded reads: ZipExtFile builds each read's result before copying it.
+                got = stream.readinto(view[filled : filled + _READ_CHUNK])
+                if not got:
+                    break
+                filled += got
+            extra = stream.read(1)
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:
+        raise PackageFormatError(path, name, "an intact archive member", f"a corrupt or truncated member ({error})") from None
+    if extra:
+        raise PackageFormatError(path, name, f"at most {limit} bytes", "more (larger than declared)")
+    return view[:filled]
+
+
 def _read_array(path, zf, name, spec, names):
     member = spec["member"]
     _check_member_name(path, member)
@@ -377,8 +406,9 @@ def _read_array(path, zf, name, spec, names):
     dtype = np.dtype(spec["dtype"])
     shape = tuple(spec["shape"])
     data_bytes = math.prod(shape) * dtype.itemsize
-    raw = _read_member(path, zf, member, limit=data_bytes + _MAX_NPY_HEADER)
-    stream = io.BytesIO(raw)
+    raw = _read_member_into(path, zf, member, limit=data_bytes + _MAX_NPY_HEADER)
+    # Only the header is parsed through a stream (BytesIO copies what it is given).
+    stream = io.BytesIO(raw[:_MAX_NPY_HEADER])
     try:
         version = np.lib.format.read_magic(stream)
         read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0

@@ -286,3 +286,26 @@ def test_cli_reports_each_corruption_in_one_line_with_exit_2(saved, corrupt, cap
     err = capsys.readouterr().err
     assert err.startswith("talkinghead info: error: ") and err.count("\n") == 1 and "Traceback" not in err
     assert str(saved) in err
+
+
+def test_loading_keeps_one_copy_of_the_textures(tmp_path):
+    """Textures are decompressed straight into the array's buffer: no second copy on the way."""
+    import tracemalloc
+
+    package = make_package()
+    rng = np.random.default_rng(1)
+    package.textures = Textures(
+        "linear", rng.integers(0, 256, size=(7, 512, 512, 4), dtype=np.uint8), np.eye(7)
+    )
+    path = tmp_path / "big.cpkg"
+    pk.save_package(package, path)
+    del package
+    tracemalloc.start()
+    try:
+        loaded = pk.load_package(path)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    size = loaded.textures.images.nbytes
+    assert size == 7 * 512 * 512 * 4
+    assert peak < 1.25 * size, f"peak {peak / 2**20:.1f} MiB for {size / 2**20:.1f} MiB of textures"
