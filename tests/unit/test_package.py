@@ -308,4 +308,6 @@ def test_loading_keeps_one_copy_of_the_textures(tmp_path):
         tracemalloc.stop()
     size = loaded.textures.images.nbytes
     assert size == 7 * 512 * 512 * 4
-    assert peak < 1.25 * size, f"peak {peak / 2**20:.1f} MiB for {size / 2**20:.1f} MiB of textures"
+    # A few MiB of read chunks and zlib buffers on top of the one copy; a second copy would
+    # add the whole 7 MiB.
+    assert peak < size + 4 * 2**20, f"peak {peak / 2**20:.1f} MiB for {size / 2**20:.1f} MiB of textures"
