@@ -49,6 +49,10 @@ _LAZY_USER_ERRORS = frozenset(
         "conformation.sessions.SessionError",
         "conformation.mocap.MocapFormatError",
         "conformation.build.BuildError",
+        "conformation.ct.VolumeError",
+        "conformation.ct.MandibleError",
+        "conformation.shapes.ShapeModelError",
+        "talkinghead.cmd_shapes.ShapesCommandError",
     }
 )
 
@@ -361,6 +365,11 @@ def register_phantom(subparsers, formatter):
         "--session", type=Path, metavar="DIR",
         help="write a phantom motion-capture session (C3D, session.toml, ground-truth alpha) instead",
     )
+    target.add_argument(
+        "--skulls", type=Path, metavar="DIR",
+        help="write phantom skull and mandible subjects with CT volumes and their ground truth instead",
+    )
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=run_phantom)
 
 
@@ -369,6 +378,10 @@ def run_phantom(args):
     from conformation.phantom_fdp import with_mpeg4
     from runtime.package import save_package
 
+    if args.skulls is not None:
+        from .cmd_shapes import write_phantom_skulls
+
+        return write_phantom_skulls(args.skulls, seed=args.seed, quiet=args.quiet)
     if args.session is not None:
         from .cmd_build import write_phantom_session
 
@@ -435,6 +448,18 @@ def register_export(subparsers, formatter):
     cmd_mpeg4.register_export(subparsers, formatter)
 
 
+def register_ct(subparsers, formatter):
+    from . import cmd_shapes
+
+    cmd_shapes.register_ct(subparsers, formatter)
+
+
+def register_shapes(subparsers, formatter):
+    from . import cmd_shapes
+
+    cmd_shapes.register_shapes(subparsers, formatter)
+
+
 def register_build(subparsers, formatter):
     from . import cmd_build
 
@@ -449,5 +474,6 @@ def register_track(subparsers, formatter):
 
 REGISTRY = (
     register_demo, register_play, register_stream, register_render, register_info, register_phantom,
-    register_build, register_track, register_convert, register_export, register_match, register_diff,
+    register_build, register_track, register_convert, register_export, register_match, register_ct,
+    register_shapes, register_diff,
 )

@@ -9,7 +9,10 @@ import pytest
 from runtime import package as pk
 from talkinghead.cli import create_parser, main
 
-COMMANDS = ("demo", "play", "render", "info", "phantom", "match")
+COMMANDS = (
+    "demo", "play", "stream", "render", "info", "phantom", "build", "track", "convert", "export", "match", "ct",
+    "shapes", "diff",
+)
 
 
 def octahedron_package(tmp_path):
