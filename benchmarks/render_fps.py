@@ -18,6 +18,10 @@ ratios share the machine's load:
 Usage::
 
     python benchmarks/render_fps.py --frames 60 --sizes 512 1024
+
+llvmpipe rasterises with ``LP_NUM_THREADS`` threads (default: one per CPU). The benchmark
+never sets it; run e.g. ``LP_NUM_THREADS=1 python benchmarks/render_fps.py`` to compare.
+Targets (issue #3): ours/pyrender >= 4 and ours/bare >= 0.8 at 512 and 1024.
 """
 
 from __future__ import annotations
@@ -67,6 +71,20 @@ def load_package(seed, texture_size):
     return phantom_package(seed, texture_size=texture_size), f"phantom seed {seed}"
 
 
+def machine_line():
+    """GL renderer, CPU count, load average and LP_NUM_THREADS, for every benchmark's header."""
+    import moderngl
+
+    ctx = moderngl.create_context(standalone=True, backend="egl", require=330)
+    try:
+        gl = f"{ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']})"
+    finally:
+        ctx.release()
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    threads = os.environ.get("LP_NUM_THREADS", "unset")
+    return f"GL: {gl}; {os.cpu_count()} CPUs; load average {load}; LP_NUM_THREADS {threads}"
+
+
 def random_track(n_frames, n_params, seed):
     rng = np.random.default_rng(seed)
     return rng.uniform(-2.0, 2.0, size=(n_frames, n_params))
@@ -75,6 +93,7 @@ def random_track(n_frames, n_params, seed):
 def setup_ours(package, size):
     renderer = Renderer(package, size=(size, size), samples=4, backend="egl")
     out = np.empty((size, size, 3), dtype=np.uint8)
+    print(f"  {size}: ours blends textures {renderer.texture_blending}")
     return (lambda alpha: renderer.render(alpha, out=out)), renderer.release, renderer.camera
 
 
@@ -193,6 +212,7 @@ def measure(runners, track, warmup, rounds):
 
 def main(argv=None):
     args = create_parser().parse_args(argv)
+    print(machine_line() + " (before the run)")
     package, source = load_package(args.seed, args.texture_size)
     n_textures = 0 if package.textures is None else package.textures.images.shape[0]
     mode = "none" if package.textures is None else package.textures.mode
@@ -211,13 +231,9 @@ def main(argv=None):
             close_bare()
             close_ours()
         rows.append((size, fps["ours"], fps["bare"], fps["pyrender"], cpu_ms["ours"], cpu_ms["bare"], cpu_ms["pyrender"]))
-    import moderngl
-
-    ctx = moderngl.create_context(standalone=True, backend="egl", require=330)
-    print(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {os.cpu_count()} CPUs; "
-          f"{args.frames} frames each in {args.rounds} interleaved blocks, 4x MSAA, read back to "
+    print(machine_line() + " (after the run)")
+    print(f"{args.frames} frames each in {args.rounds} interleaved blocks, 4x MSAA, read back to "
           f"numpy; pyrender texture: {args.pyrender_texture}")
-    ctx.release()
     print("frames/s (wall clock)                                       | CPU ms/frame (all threads)")
     print(f"{'size':>6} {'ours':>7} {'bare':>7} {'pyrender':>9} {'ours/pyrender':>14} {'ours/bare':>10} |"
           f" {'ours':>6} {'bare':>6} {'pyrender':>8} {'py/ours':>8} {'bare/ours':>9}")

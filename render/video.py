@@ -14,10 +14,18 @@ swscale, the conversion a PyAV/FFmpeg decoder inverts by default.
 The file is written to a temporary file in the destination folder and renamed into place
 only when the ``with`` block and the encode finish without error; on any error, including
 KeyboardInterrupt, the temporary is removed and no output appears.
+
+Overlap: :meth:`VideoWriter.write` copies the frame into one of a few preallocated buffers
+and returns; a worker thread converts, encodes (libx264 releases the GIL) and muxes, so the
+caller renders frame k + 1 while frame k is encoded. The bounded pool keeps memory flat: when
+every buffer is waiting for the encoder, ``write`` blocks. An encoder error is raised by the
+next ``write`` or by ``close``.
 """
 
 from __future__ import annotations
 
+import queue
+import threading
 from fractions import Fraction
 from pathlib import Path
 
@@ -37,6 +45,10 @@ _AAC_FRAME = 1024  # samples per AAC frame (per channel)
 
 class AudioInputError(ValueError):
     """An audio file cannot be used; the message names the file and the reason."""
+
+
+class _Aborted(Exception):
+    """Set as the worker's error by abort(): it skips the frames still queued."""
 
 
 def _fps_fraction(fps):
@@ -165,6 +177,11 @@ class VideoWriter:
         x264 constant rate factor, 0 (lossless) .. 51; 18 is visually lossless.
     preset : str
         x264 speed preset (``'ultrafast'`` .. ``'veryslow'``).
+    threads : int, optional
+        x264 threads (``threads`` option); default None lets x264 choose (1.5 per core, with
+        frame threading). 1 keeps the encoder on one core beside the renderer.
+    buffers : int
+        Frames that may wait for the encoder (preallocated, >= 1; default 3).
     total : int, optional
         Expected number of frames, for the progress bar.
     quiet : bool
@@ -184,7 +201,8 @@ class VideoWriter:
     ...         video.write(frame)
     """
 
-    def __init__(self, path, *, fps, size, audio=None, crf=18, preset="medium", total=None, quiet=False):
+    def __init__(self, path, *, fps, size, audio=None, crf=18, preset="medium", total=None, quiet=False,
+                 threads=None, buffers=3):
         self.path = Path(path)
         self.fps = _fps_fraction(fps)
         width, height = (int(v) for v in size)
@@ -197,6 +215,12 @@ class VideoWriter:
             )
         if not (isinstance(crf, int) and 0 <= crf <= 51):
             raise ValueError(f"crf must be an integer in 0..51, got {crf!r}")
+        if threads is not None and not (isinstance(threads, int) and threads >= 0):
+            raise ValueError(f"threads must be None or an integer >= 0 (0: x264 chooses), got {threads!r}")
+        if not (isinstance(buffers, int) and buffers >= 1):
+            raise ValueError(f"buffers must be an integer >= 1, got {buffers!r}")
+        self._threads, self._n_buffers = threads, buffers
+        self._worker = self._work = self._free = self._error = None
         self.size = (width, height)
         self.audio_path = None if audio is None else Path(audio)
         self.n_frames = 0
@@ -232,7 +256,10 @@ class VideoWriter:
             video = self._container.add_stream("libx264", rate=self.fps)
             video.width, video.height = self.size
             video.pix_fmt = "yuv420p"
-            video.options = {"crf": str(self._crf), "preset": self._preset}
+            options = {"crf": str(self._crf), "preset": self._preset}
+            if self._threads is not None:
+                options["threads"] = str(self._threads)
+            video.options = options
             self._video = video
             if self.audio_path is not None:
                 self._audio = _AudioFeed(self.audio_path)
@@ -241,9 +268,53 @@ class VideoWriter:
                 stream.codec_context.format = "fltp"
                 self._audio_stream = stream
             self._bar = progress_bar(total=self._total, desc=self.path.name, unit="frame", quiet=self._quiet)
+            width, height = self.size
+            self._free = queue.Queue()
+            for _ in range(self._n_buffers):
+                self._free.put(np.empty((height, width, 3), dtype=np.uint8))
+            self._work = queue.Queue()
+            self._error = None
+            self._worker = threading.Thread(target=self._encode_loop, name=f"encode {self.path.name}", daemon=True)
+            self._worker.start()
         except BaseException:
             self.abort()
             raise
+
+    def _encode_loop(self):
+        """Worker: encode queued frames in order until the None sentinel; keep the first error."""
+        encoded = 0
+        while True:
+            buffer = self._work.get()
+            if buffer is None:
+                return
+            if self._error is None:
+                try:
+                    image = av.VideoFrame.from_ndarray(buffer, format="rgb24")
+                    self._free.put(buffer)  # from_ndarray copied it: the caller may refill it
+                    buffer = None
+                    image.pts = encoded
+                    image.time_base = 1 / self.fps
+                    for packet in self._video.encode(image.reformat(format="yuv420p")):
+                        self._container.mux(packet)
+                    encoded += 1
+                    self._encode_audio_until(encoded)
+                except BaseException as error:  # handed to the caller's thread, raised there
+                    self._error = error
+            if buffer is not None:
+                self._free.put(buffer)
+
+    def _raise_worker_error(self):
+        # Kept (the worker skips the frames after it) until abort(), which the failing with
+        # block runs.
+        if self._error is not None:
+            raise self._error
+
+    def _stop_worker(self):
+        """Let the worker finish what is queued and wait for it."""
+        if self._worker is not None:
+            self._work.put(None)
+            self._worker.join()
+            self._worker = None
 
     def write(self, frame):
         """Encode one frame.
@@ -267,13 +338,12 @@ class VideoWriter:
                 f"{self.path}: frame {self.n_frames} must be ({height}, {width}, 3|4) uint8, "
                 f"got {frame.shape} {frame.dtype}"
             )
-        image = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame[:, :, :3]), format="rgb24")
-        image.pts = self.n_frames
-        image.time_base = 1 / self.fps
-        for packet in self._video.encode(image.reformat(format="yuv420p")):
-            self._container.mux(packet)
+        self._raise_worker_error()
+        # Blocks while every buffer waits for the encoder (memory stays bounded).
+        buffer = self._free.get()
+        np.copyto(buffer, frame[:, :, :3])
+        self._work.put(buffer)
         self.n_frames += 1
-        self._encode_audio_until(self.n_frames)
         if self._bar is not None:
             self._bar.update(1)
 
@@ -301,6 +371,8 @@ class VideoWriter:
         if self._container is None:
             return
         try:
+            self._stop_worker()
+            self._raise_worker_error()
             if self.n_frames == 0:
                 raise ValueError(f"{self.path}: no frames were written; refusing to create an empty video")
             for packet in self._video.encode(None):
@@ -318,6 +390,11 @@ class VideoWriter:
 
     def abort(self):
         """Stop without output: close everything and remove the temporary file."""
+        if self._worker is not None:
+            # Drop what is queued (it would be discarded anyway), then stop the worker.
+            self._error = self._error or _Aborted()
+            self._stop_worker()
+        self._error = None
         for closer in (self._container, self._audio):
             if closer is not None:
                 try:

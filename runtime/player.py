@@ -23,6 +23,9 @@ binary stream). Stopping (end of input, or :meth:`StreamPlayer.stop` from a sign
 returns normally, so the caller's ``with`` block finalises the output.
 
 The per-frame path allocates nothing: the image buffer is allocated once and rendered into.
+In as-fast-as-possible mode the reader waits when :data:`FAST_QUEUE_SAMPLES` parsed samples
+are ahead of the renderer, so memory stays flat however fast the source is; in paced mode
+the reader never waits (the newest pose must be seen on time).
 """
 
 from __future__ import annotations
@@ -36,6 +39,10 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+
+
+#: Parsed samples the reader may be ahead of the renderer in as-fast-as-possible mode.
+FAST_QUEUE_SAMPLES = 64
 
 
 class StreamWarning(UserWarning):
@@ -219,9 +226,19 @@ class StreamPlayer:
                 self.stats.skipped += 1
                 warnings.warn(f"stream line {number}: {error}; line skipped", StreamWarning, stacklevel=2)
                 continue
-            if sample is not None:
-                samples.put(sample)
-        samples.put(None)
+            if sample is not None and not self._put(samples, sample):
+                return
+        self._put(samples, None)
+
+    def _put(self, samples, item):
+        """Queue an item, waiting while a bounded queue is full; False once stopped."""
+        while True:
+            try:
+                samples.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                if self._stop.is_set():
+                    return False
 
     def _frame(self, alpha, sink, shown):
         self.renderer.render(alpha, out=self.image)
@@ -233,7 +250,7 @@ class StreamPlayer:
 
     def run(self, lines, sink):
         """Read ``lines`` (an iterable of str) to the end or until :meth:`stop`; returns StreamStats."""
-        samples = queue.Queue()
+        samples = queue.Queue(maxsize=0 if self.paced else FAST_QUEUE_SAMPLES)
         reader = threading.Thread(target=self._reader, args=(lines, samples), daemon=True)
         reader.start()
         if self.paced:

@@ -1,19 +1,23 @@
 """Real-time renderer: GPU articulation, exact deforming normals and texture blending (moderngl).
 
 M, A, the normal polynomial (:mod:`runtime.normals`) and the K textures are uploaded once; per
-frame only alpha (P floats) and the K texture weights go to the GPU. A frame is three passes:
+frame only alpha (P floats), the normal polynomial's monomials of alpha and the K texture
+weights go to the GPU. A frame is three passes:
 
 1. articulation (transform feedback, ``articulation_feedback.vert``): each vertex once,
-   ``P(alpha) = M + sum_k alpha_k A_k`` (Eq. 4) and the exact area-weighted normal, into a
-   vertex buffer;
-2. texture blend (``blend_quad.frag``): ``sum_k w_k T_k`` with ``runtime.model.texture_weights``,
-   at texture resolution, into a mipmapped RGBA8 albedo texture;
+   ``P(alpha) = M + sum_k alpha_k A_k`` (Eq. 4; M and A are vertex attributes) and the exact
+   area-weighted normal, into a vertex buffer;
+2. texture blend (``blend_quad.frag``, ``per_texel`` only): ``sum_k w_k T_k`` with
+   ``runtime.model.texture_weights``, at texture resolution, into an RGBA8 albedo texture;
 3. draw (``head.vert`` / ``head.frag``): that buffer and that texture, key light + ambient,
-   MSAA, then resolve and read back.
+   MSAA, then resolve and read back into preallocated memory.
 
 Passes 1 and 2 are skipped when alpha (resp. the weights) did not change since the last frame.
-Blending once per frame at texture resolution costs less than K filtered samples per fragment
-(and per MSAA sample) on llvmpipe, and it gives a single texture that mipmaps properly.
+With ``per_fragment`` blending the triangles are drawn in up to three groups (see
+:meth:`Renderer._classify_faces`): where every layer's texture footprint equals layer 0's (or
+only layer 0 is non-zero) one sample of layer 0 times a weight sum gives the blend exactly, so
+only the triangles whose footprint really differs between layers pay for K samples. On
+llvmpipe the fragment shader's texture samples are the largest cost of a frame.
 
 Output is deterministic for a given backend, size and input. ``render`` returns image row 0 at
 the top (OpenGL's row 0 is the bottom: the rows are flipped once on the CPU while copying out
@@ -26,6 +30,7 @@ moderngl is imported lazily (inside the constructor), so ``import runtime`` stay
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import re
 from importlib import resources
 
@@ -33,7 +38,7 @@ import numpy as np
 
 from runtime import model
 from runtime.camera import Camera, articulation_bounds, preset_camera
-from runtime.normals import n_normal_terms, normal_coefficients
+from runtime.normals import n_normal_terms, normal_coefficients, quadratic_pairs
 from runtime.platforms import get_platform
 
 #: Colour of an untextured package (K = 0), linear RGB in [0, 1].
@@ -43,11 +48,19 @@ SKIN_COLOUR = (0.85, 0.66, 0.56)
 LIGHT_DIRECTION = (-0.35, 0.45, 0.82)
 AMBIENT = 0.3
 SPECULAR = 0.08
-SHININESS = 32.0
+SHININESS = 32.0  # a power of two: the shader raises to it by repeated squaring
+_SHININESS_SQUARINGS = int(round(np.log2(SHININESS)))
+if 2.0 ** _SHININESS_SQUARINGS != SHININESS:
+    raise ValueError(f"SHININESS must be a power of two, got {SHININESS}")
 
-# Texels per row of the model texture. GL 3.3 guarantees 1024 as the largest texture side;
-# the constructor checks the row count against the driver's actual limit.
-_MODEL_TEXTURE_WIDTH = 1024
+# Texels per row of the normal-coefficient texture (a power of two: the shader splits an index
+# with a mask and a shift). GL 3.3 guarantees 1024 as the largest texture side; the
+# constructor checks the row count against the driver's actual limit.
+_NORMAL_TEXTURE_SHIFT = 10
+_NORMAL_TEXTURE_WIDTH = 1 << _NORMAL_TEXTURE_SHIFT
+
+# Side of the albedo tiles the per_texel blend pass re-blends (texels).
+_BLEND_TILE = 32
 
 _INCLUDE = re.compile(r'^#include "([\w.]+)"\s*$', re.MULTILINE)
 
@@ -88,9 +101,10 @@ def model_texture_data(mean, basis, faces):
     Returns
     -------
     (V, 1 + P + T, 3) float32 array
-        ``[:, 0]`` = M, ``[:, 1 + k]`` = A_k, ``[:, 1 + P:]`` the T normal coefficients of
-        :func:`runtime.normals.normal_coefficients` (layout documented in
-        ``shaders/articulation.glsl``).
+        ``[:, 0]`` = M, ``[:, 1 + k]`` = A_k (the articulation pass's vertex attributes),
+        ``[:, 1 + P:]`` the T normal coefficients of
+        :func:`runtime.normals.normal_coefficients` (its coefficient texture; layout documented
+        in ``shaders/articulation.glsl``).
     """
     mean = np.asarray(mean, dtype=np.float64)
     basis = np.asarray(basis, dtype=np.float64)
@@ -191,9 +205,11 @@ class Renderer:
     texture_blending : {'auto', 'per_texel', 'per_fragment'}
         Where the K textures are blended: once per frame at texture resolution into one
         albedo texture (``per_texel``; mipmapped only when the image has fewer pixels than the
-        texture has texels), or K mipmapped samples in each fragment (``per_fragment``). ``auto`` picks per_fragment when the image has fewer than half as
-        many pixels as a texture has texels (measured on llvmpipe; both give the same colours
-        up to filtering and 8-bit rounding).
+        texture has texels), or K mipmapped samples in each fragment (``per_fragment``; only
+        on triangles whose texture footprint differs between layers, the others take one).
+        ``auto`` picks per_fragment when the image has fewer than half as many pixels as a
+        texture has texels (measured on llvmpipe; both give the same colours up to filtering
+        and 8-bit rounding).
     cull_back_faces : bool
         Skip triangles facing away from the camera (default). Turn off for meshes with holes
         one can look into (the shader lights back faces with the flipped normal).
@@ -296,39 +312,68 @@ class Renderer:
         n_params = self.n_parameters
         data = model_texture_data(package.mean, package.basis, package.faces)
         n_vertices, stride, _ = data.shape
-        rows = -(-n_vertices * stride // _MODEL_TEXTURE_WIDTH)
+        n_terms = n_normal_terms(n_params)
+        if stride != 1 + n_params + n_terms:
+            raise RuntimeError("model data layout does not match shaders/articulation.glsl")
+        max_attributes = int(ctx.info["GL_MAX_VERTEX_ATTRIBS"])
+        if 1 + n_params > max_attributes:
+            raise ValueError(
+                f"package has {n_params} parameters: the articulation pass reads M and each A_k as a "
+                f"vertex attribute, at most GL_MAX_VERTEX_ATTRIBS = {max_attributes} on this driver"
+            )
+        rows = -(-n_vertices * n_terms // _NORMAL_TEXTURE_WIDTH)
         max_size = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
         if rows > max_size:
             raise ValueError(
                 f"package too large for this driver: {n_vertices} vertices need a "
-                f"{_MODEL_TEXTURE_WIDTH}x{rows} model texture, GL_MAX_TEXTURE_SIZE is {max_size}"
+                f"{_NORMAL_TEXTURE_WIDTH}x{rows} normal-coefficient texture, GL_MAX_TEXTURE_SIZE is {max_size}"
             )
-        flat = np.zeros((rows * _MODEL_TEXTURE_WIDTH, 3), dtype=np.float32)
-        flat[: n_vertices * stride] = data.reshape(-1, 3)
-        self._model_texture = self._keep(ctx.texture((_MODEL_TEXTURE_WIDTH, rows), 3, flat.tobytes(), dtype="f4"))
+        # RGBA32F (the fourth channel unused): llvmpipe fetches aligned 16-byte texels faster.
+        flat = np.zeros((rows * _NORMAL_TEXTURE_WIDTH, 4), dtype=np.float32)
+        flat[: n_vertices * n_terms, :3] = data[:, 1 + n_params:].reshape(-1, 3)
+        self._normal_texture = self._keep(ctx.texture((_NORMAL_TEXTURE_WIDTH, rows), 4, flat.tobytes(), dtype="f4"))
         # texelFetch only; NEAREST also keeps the texture complete without mipmaps.
-        self._model_texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._normal_texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        # (V, 1 + P) interleaved vec3 attributes: in_mean, in_basis_0, ...
+        self._basis_buffer = self._keep(ctx.buffer(np.ascontiguousarray(data[:, : 1 + n_params]).tobytes()))
         self._n_vertices = n_vertices
+        # Monomials of the normal polynomial: [1, alpha_k, alpha_k alpha_l for k <= l].
+        pairs = np.array(quadratic_pairs(n_params), dtype=np.intp).reshape(-1, 2)
+        self._pair_k, self._pair_l = pairs[:, 0], pairs[:, 1]
+        self._monomials = np.zeros(n_terms, dtype=np.float32)
+        self._monomials[0] = 1.0
 
         textures = package.textures
         self.texture_mode = "none" if textures is None else textures.mode
         self._texture_weight_matrix = None if textures is None else np.asarray(textures.weights, dtype=np.float64)
         n_textures = 0 if textures is None else int(np.asarray(textures.images).shape[0])
         self.n_textures = n_textures
+        basis_names = [f"in_basis_{k}" for k in range(n_params)]
         defines = {
             "N_PARAMS": n_params,
             "N_PARAMS_ARRAY": max(n_params, 1),
-            "MODEL_STRIDE": stride,
+            "N_NORMAL_TERMS": n_terms,
+            "NORMAL_TEXTURE_SHIFT": _NORMAL_TEXTURE_SHIFT,
+            "BASIS_ATTRIBUTES": " ".join(f"in vec3 {name};" for name in basis_names),
+            "BASIS_SUM": " + ".join(f"u_alpha[{k}] * {name}" for k, name in enumerate(basis_names)) or "vec3(0.0)",
             "N_TEXTURES": n_textures,
             "N_TEXTURES_ARRAY": max(n_textures, 1),
             "BLEND_PER_FRAGMENT": int(self.texture_blending == "per_fragment"),
+            "SINGLE_LAYER": 0,
+            "SHININESS_SQUARINGS": _SHININESS_SQUARINGS,
         }
-        if stride != 1 + n_params + n_normal_terms(n_params):
-            raise RuntimeError("model texture layout does not match shaders/articulation.glsl")
         self._program = self._keep(ctx.program(
             vertex_shader=shader_source("head.vert", defines),
             fragment_shader=shader_source("head.frag", defines),
         ))
+        # per_fragment blending: a second head program for the triangles whose texture
+        # footprint is the same in every layer (one sample instead of K, see _classify_faces).
+        self._single_program = None
+        if self.texture_blending == "per_fragment":
+            self._single_program = self._keep(ctx.program(
+                vertex_shader=shader_source("head.vert", defines),
+                fragment_shader=shader_source("head.frag", {**defines, "SINGLE_LAYER": 1}),
+            ))
         self._feedback_program = self._keep(ctx.program(
             vertex_shader=shader_source("articulation_feedback.vert", defines),
             varyings=["out_position", "out_normal"],
@@ -337,17 +382,14 @@ class Renderer:
         self._blend_program = None
         if n_textures:
             self._upload_textures(ctx, textures, defines)
-        for program in (self._program, self._feedback_program):
-            _set_uniform(program, "u_model", 0)
-            _set_uniform(program, "u_model_width", _MODEL_TEXTURE_WIDTH)
-        _set_uniform(self._program, "u_albedo", 2)
-        _set_uniform(self._program, "u_textures", 1)
-        _set_uniform(self._program, "u_skin_colour", SKIN_COLOUR)
-        prog = self._program
-        _set_uniform(prog, "u_light_direction", tuple(np.asarray(LIGHT_DIRECTION) / np.linalg.norm(LIGHT_DIRECTION)))
-        _set_uniform(prog, "u_ambient", AMBIENT)
-        _set_uniform(prog, "u_specular", SPECULAR)
-        _set_uniform(prog, "u_shininess", SHININESS)
+        _set_uniform(self._feedback_program, "u_normal_terms", 0)
+        for prog in filter(None, (self._program, self._single_program)):
+            _set_uniform(prog, "u_albedo", 2)
+            _set_uniform(prog, "u_textures", 1)
+            _set_uniform(prog, "u_skin_colour", SKIN_COLOUR)
+            _set_uniform(prog, "u_light_direction", tuple(np.asarray(LIGHT_DIRECTION) / np.linalg.norm(LIGHT_DIRECTION)))
+            _set_uniform(prog, "u_ambient", AMBIENT)
+            _set_uniform(prog, "u_specular", SPECULAR)
 
         # Per frame the articulation pass writes positions and normals (interleaved 3f 3f) into
         # _deformed; the draw pass reads them with the UVs as ordinary vertex attributes.
@@ -361,8 +403,19 @@ class Renderer:
         self._vao = self._keep(ctx.vertex_array(
             self._program, content, index_buffer=self._index_buffer, index_element_size=4,
         ))
-        self._n_indices = int(np.asarray(package.faces).size)
-        self._feedback_vao = self._keep(ctx.vertex_array(self._feedback_program, []))
+        self._single_vao = None
+        if self._single_program is not None:
+            self._single_vao = self._keep(ctx.vertex_array(
+                self._single_program, content, index_buffer=self._index_buffer, index_element_size=4,
+            ))
+        self._faces = np.ascontiguousarray(package.faces, dtype=np.int32)
+        self._face_uv = np.asarray(package.uv, dtype=np.float64)[self._faces]  # (F, 3, 2)
+        self._rest_positions = np.asarray(package.mean, dtype=np.float64)
+        self._n_indices = int(self._faces.size)
+        self._view_cache = {}  # (camera, framebuffer size) -> _ViewState
+        self._current_groups = None  # the _ViewState whose face order the index buffer holds
+        feedback_content = [(self._basis_buffer, " ".join(["3f"] * (1 + n_params)), "in_mean", *basis_names)]
+        self._feedback_vao = self._keep(ctx.vertex_array(self._feedback_program, feedback_content))
         self._articulated_alpha = None  # alpha the _deformed buffer currently holds
         self._alpha_bytes = np.zeros(max(n_params, 1), dtype=np.float32)
         self._weight_bytes = np.zeros(max(n_textures, 1), dtype=np.float32)
@@ -408,14 +461,64 @@ class Renderer:
         self._albedo.repeat_y = False
         self._blend_fbo = self._keep(ctx.framebuffer([self._albedo]))
         self._texture_size = (w, h)
+        if self.texture_blending == "per_fragment":
+            # Where each layer differs from layer 0 (any channel), and where a layer other than
+            # layer 0 is non-zero: summed-area tables, so that _classify_faces can ask whether
+            # a texel rectangle holds any such texel in O(1).
+            differs = np.any(images[1:] != images[:1], axis=(0, 3))
+            nonzero = np.any(images[1:] != 0, axis=(0, 3))
+            self._difference_tables = (_summed_area(differs), _summed_area(nonzero))
         self._blended_weights = None  # weights the albedo texture currently holds
+        self._tile_vao = None
+        if self.texture_blending == "per_texel":
+            self._upload_tiles(ctx, images, defines)
+
+    def _upload_tiles(self, ctx, images, defines):
+        """Tiles of the albedo texture that a change of weights can change (per_texel).
+
+        A tile whose texels are equal in every layer holds ``clamp(sum_k w_k * T_0)``; one where
+        only layer 0 is non-zero holds ``clamp(w_0 * T_0)``. While those two sums stay as they
+        were at the last full blend (the weight sum is 1 in 'convex' mode), re-blending only
+        the other tiles gives the full blend (the blend pass is per texel: no filtering
+        crosses a tile edge).
+        """
+        _, h, w, _ = images.shape
+        tile = _BLEND_TILE
+        rows, cols = -(-h // tile), -(-w // tile)
+
+        def per_tile(mask):
+            padded = np.zeros((rows * tile, cols * tile), bool)
+            padded[:h, :w] = mask
+            return padded.reshape(rows, tile, cols, tile).any(axis=(1, 3))
+
+        differs = per_tile(np.any(images[1:] != images[:1], axis=(0, 3)))
+        nonzero = per_tile(np.any(images[1:] != 0, axis=(0, 3)))
+        same, zero = ~differs, ~nonzero
+        dirty = ~same & ~zero
+        self._tiles_need_sum = bool(np.any(same & ~zero))  # hold sum_k w_k * T_0
+        self._tiles_need_first = bool(np.any(zero & ~same))  # hold w_0 * T_0
+        row, col = np.nonzero(dirty)
+        self._n_dirty_tiles = len(row)
+        if self._n_dirty_tiles == 0 or self._n_dirty_tiles == rows * cols:
+            return  # nothing to gain over the full pass
+        program = self._keep(ctx.program(
+            vertex_shader=shader_source("blend_tiles.vert", defines),
+            fragment_shader=shader_source("blend_quad.frag", defines),
+        ))
+        _set_uniform(program, "u_textures", 1)
+        _set_uniform(program, "u_size", (float(w), float(h)))
+        _set_uniform(program, "u_tile", float(tile))
+        tiles = self._keep(ctx.buffer(np.stack([col, row], axis=1).astype(np.int32).tobytes()))
+        self._tile_program = program
+        self._tile_vao = self._keep(ctx.vertex_array(program, [(tiles, "2i/i", "in_tile")]))
 
     def _update_textures(self, vector):
         """Texture weights at alpha for the head: a uniform, or the albedo texture re-blended."""
         if self.texture_blending == "per_fragment":
             weights = model.texture_weights(self._texture_weight_matrix, vector, self.texture_mode)
             self._weight_bytes[:] = weights
-            _write_uniform(self._program, "u_texture_weights", self._weight_bytes.tobytes())
+            _write_uniform(self._program, "u_texture_weights", self._weight_bytes)
+            self._layer_weights = (float(weights.sum()), float(weights[0]))
         else:
             self._update_albedo(vector)
 
@@ -424,14 +527,25 @@ class Renderer:
         import moderngl
 
         weights = model.texture_weights(self._texture_weight_matrix, vector, self.texture_mode)
-        if not force and self._blended_weights is not None and np.array_equal(weights, self._blended_weights):
+        previous = self._blended_weights
+        if not force and previous is not None and np.array_equal(weights, previous):
             return
         self._weight_bytes[:] = weights
-        _write_uniform(self._blend_program, "u_texture_weights", self._weight_bytes.tobytes())
         self._blend_fbo.use()
         self.ctx.enable_only(moderngl.NOTHING)
         self._texture_array.use(location=1)
-        self._blend_vao.render(moderngl.TRIANGLES, vertices=3)
+        # Only the tiles that differ between layers, while the sums the others hold are
+        # unchanged (to float32 rounding of the uniforms: 1e-6 of a texel value).
+        partial = (not force and previous is not None and self._tile_vao is not None
+                   and not (self._tiles_need_sum and abs(weights.sum() - self._full_sums[0]) > 1e-6)
+                   and not (self._tiles_need_first and abs(weights[0] - self._full_sums[1]) > 1e-6))
+        if partial:
+            _write_uniform(self._tile_program, "u_texture_weights", self._weight_bytes)
+            self._tile_vao.render(moderngl.TRIANGLES, vertices=6, instances=self._n_dirty_tiles)
+        else:
+            _write_uniform(self._blend_program, "u_texture_weights", self._weight_bytes)
+            self._blend_vao.render(moderngl.TRIANGLES, vertices=3)
+            self._full_sums = (float(weights.sum()), float(weights[0]))
         if self._albedo_mipmaps:
             self._albedo.build_mipmaps()
         self._blended_weights = weights
@@ -502,9 +616,14 @@ class Renderer:
 
         if self._articulated_alpha is not None and np.array_equal(vector, self._articulated_alpha):
             return
-        self._alpha_bytes[: self.n_parameters] = vector
-        _write_uniform(self._feedback_program, "u_alpha", self._alpha_bytes.tobytes())
-        self._model_texture.use(location=0)
+        n_params = self.n_parameters
+        self._alpha_bytes[:n_params] = vector
+        monomials = self._monomials
+        monomials[1 : 1 + n_params] = vector
+        monomials[1 + n_params :] = vector[self._pair_k] * vector[self._pair_l]
+        _write_uniform(self._feedback_program, "u_alpha", self._alpha_bytes)
+        _write_uniform(self._feedback_program, "u_monomials", monomials)
+        self._normal_texture.use(location=0)
         self._feedback_vao.transform(self._deformed, mode=moderngl.POINTS, vertices=self._n_vertices)
         self._articulated_alpha = vector.copy()
 
@@ -524,12 +643,7 @@ class Renderer:
             self._update_textures(vector)
         framebuffer.use()
         self._update_deformed(vector)
-        width, height = framebuffer.size
-        camera = self.camera
-        # moderngl uniforms take column-major data: write the transpose of the row-major matrix.
-        self._program["u_view"].write(camera.view_matrix().T.astype(np.float32).tobytes())
-        self._program["u_projection"].write(
-            camera.projection_matrix(width / height).T.astype(np.float32).tobytes())
+        view = self._view_state(framebuffer.size)
         if clear:
             framebuffer.clear(*self.background, depth=1.0)
         ctx.depth_func = "<"
@@ -543,7 +657,118 @@ class Renderer:
         else:
             ctx.enable_only(moderngl.DEPTH_TEST)
         self._bind_textures()
-        self._vao.render(moderngl.TRIANGLES, vertices=self._n_indices)
+        if view.groups is None:
+            self._program["u_view"].write(view.view)
+            self._program["u_projection"].write(view.projection)
+            self._vao.render(moderngl.TRIANGLES, vertices=self._n_indices)
+            return
+        n_same, n_zero, n_blend = view.groups
+        single = self._single_program
+        single["u_view"].write(view.view)
+        single["u_projection"].write(view.projection)
+        weight_sum, first_weight = self._layer_weights
+        # Indices: [same-as-layer-0 faces | only-layer-0-non-zero faces | the rest], 3 each.
+        for count, first, weight in ((n_same, 0, weight_sum), (n_zero, n_same, first_weight)):
+            if count:
+                _set_uniform(single, "u_layer_weight", weight)
+                self._single_vao.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * first)
+        if n_blend:
+            self._program["u_view"].write(view.view)
+            self._program["u_projection"].write(view.projection)
+            self._vao.render(moderngl.TRIANGLES, vertices=3 * n_blend, first=3 * (n_same + n_zero))
+
+    def _view_state(self, size):
+        """Matrices (and per_fragment face groups) for the camera and a target size, cached."""
+        key = (self.camera, tuple(size))
+        state = self._view_cache.get(key)
+        if state is None:
+            width, height = size
+            camera = self.camera
+            view = camera.view_matrix()
+            projection = camera.projection_matrix(width / height)
+            groups = indices = None
+            if self._single_program is not None:
+                indices, groups = self._classify_faces(projection @ view, size)
+            if len(self._view_cache) >= 8:  # a host drawing into many sizes: keep it bounded
+                self._view_cache.clear()
+            # moderngl uniforms take column-major data: the transpose of the row-major matrix.
+            state = _ViewState(view=view.T.astype(np.float32).tobytes(),
+                               projection=projection.T.astype(np.float32).tobytes(), groups=groups,
+                               indices=indices)
+            self._view_cache[key] = state
+            self._current_groups = None
+        if state.groups is not None and self._current_groups is not state:
+            self._index_buffer.write(state.indices)
+            self._current_groups = state
+        return state
+
+    def _classify_faces(self, view_projection, size):
+        """Order the faces by how many texture layers their footprint needs (per_fragment).
+
+        A triangle whose texture footprint, at every mip level it can be sampled at, holds
+        the same texels in every layer is drawn with one sample of layer 0 times the sum of
+        the weights; one where only layer 0 is non-zero with one sample times w_0; both equal
+        ``sum_k w_k T_k`` there exactly (up to float rounding). The rest sample all K layers.
+
+        The footprint is the triangle's UV box padded by what filtering can reach: at mip
+        level L a bilinear sample reads level-0 texels up to 2^(L+1) away, plus up to a pixel
+        of extrapolation at partly covered pixels. L is bounded by the triangle's texels per
+        pixel rho at the rest shape, seen by this camera at this size (GL's LOD is log2 rho),
+        with one level of margin for articulation and perspective; triangles seen edge-on
+        (rho unbounded) always take K samples.
+
+        Parameters
+        ----------
+        view_projection : (4, 4) float array
+        size : (int, int)
+            Target (width, height), pixels.
+
+        Returns
+        -------
+        indices : bytes
+            The faces' int32 indices in draw order.
+        groups : (int, int, int)
+            Face counts: same as layer 0, only layer 0 non-zero, K samples.
+        """
+        width, height = size
+        tex_w, tex_h = self._texture_size
+        faces = self._faces
+        # Rest-shape corners in pixels.
+        homogeneous = np.c_[self._rest_positions, np.ones(len(self._rest_positions))] @ view_projection.T
+        w = homogeneous[:, 3]
+        safe_w = np.where(w > 1e-9, w, 1.0)
+        pixels = np.stack([(homogeneous[:, 0] / safe_w + 1.0) * 0.5 * width,
+                           (homogeneous[:, 1] / safe_w + 1.0) * 0.5 * height], axis=1)[faces]  # (F, 3, 2)
+        texels = self._face_uv * (tex_w, tex_h)  # (F, 3, 2); v runs opposite to rows: same lengths
+        s1, s2 = pixels[:, 1] - pixels[:, 0], pixels[:, 2] - pixels[:, 0]
+        t1, t2 = texels[:, 1] - texels[:, 0], texels[:, 2] - texels[:, 0]
+        det = s1[:, 0] * s2[:, 1] - s1[:, 1] * s2[:, 0]
+        area = np.abs(det)
+        # J = T S^-1 (texels per pixel), S = [s1 s2], T = [t1 t2]; its columns are the
+        # derivatives along x and y. S^-1 = [[s2y, -s2x], [-s1y, s1x]] / det.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d_dx = (t1 * s2[:, 1:2] - t2 * s1[:, 1:2]) / det[:, None]
+            d_dy = (-t1 * s2[:, 0:1] + t2 * s1[:, 0:1]) / det[:, None]
+            rho = np.maximum(np.linalg.norm(d_dx, axis=1), np.linalg.norm(d_dy, axis=1))
+        in_front = np.all(w[faces] > 1e-9, axis=1)
+        bounded = in_front & (area > 1e-6) & np.isfinite(rho)
+        rho = np.where(bounded, rho, 1.0)
+        level = np.ceil(np.log2(np.maximum(rho, 1.0))) + 1.0
+        pad = 2.0 ** (level + 1.0) + 2.0 * rho + 1.0
+        # Texel rectangles (columns, rows), inclusive; row = (1 - v) * H.
+        x = texels[:, :, 0]
+        y = tex_h - texels[:, :, 1]
+        x0 = np.clip(np.floor(x.min(axis=1) - pad), 0, tex_w - 1).astype(np.intp)
+        x1 = np.clip(np.floor(x.max(axis=1) + pad), 0, tex_w - 1).astype(np.intp)
+        y0 = np.clip(np.floor(y.min(axis=1) - pad), 0, tex_h - 1).astype(np.intp)
+        y1 = np.clip(np.floor(y.max(axis=1) + pad), 0, tex_h - 1).astype(np.intp)
+        differs, nonzero = (_rectangle_count(table, x0, x1, y0, y1) > 0 for table in self._difference_tables)
+        same = bounded & ~differs
+        zero = bounded & ~same & ~nonzero
+        blend = ~(same | zero)
+        order = np.concatenate([np.flatnonzero(same), np.flatnonzero(zero), np.flatnonzero(blend)])
+        groups = (int(same.sum()), int(zero.sum()), int(blend.sum()))
+        return faces[order].tobytes(), groups
 
     def draw(self, alpha, *, framebuffer=None, clear=True):
         """Draw the head at alpha into a framebuffer, without read-back.
@@ -714,6 +939,28 @@ class Renderer:
 
     def __exit__(self, exc_type, exc, tb):
         self.release()
+
+
+def _summed_area(mask):
+    """(H + 1, W + 1) int64 summed-area table of a (H, W) bool mask (row/column 0 are zero)."""
+    table = np.zeros((mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.int64)
+    np.cumsum(np.cumsum(mask, axis=0), axis=1, out=table[1:, 1:])
+    return table
+
+
+def _rectangle_count(table, x0, x1, y0, y1):
+    """Set texels in the inclusive rectangles [x0, x1] x [y0, y1] (arrays) of a summed-area table."""
+    return table[y1 + 1, x1 + 1] - table[y0, x1 + 1] - table[y1 + 1, x0] + table[y0, x0]
+
+
+@dataclasses.dataclass(frozen=True)
+class _ViewState:
+    """What a (camera, target size) pair needs per frame, computed once."""
+
+    view: bytes  # u_view, column-major float32
+    projection: bytes  # u_projection
+    groups: tuple | None  # per_fragment face counts (see Renderer._classify_faces)
+    indices: bytes | None  # the faces in that order
 
 
 class _NullContext:

@@ -2,49 +2,37 @@
 // (articulation_feedback.vert) whose output buffer the draw pass reads.
 //
 // Defines (prepended by runtime/renderer.py): N_PARAMS (P), N_PARAMS_ARRAY (max(P, 1)),
-// MODEL_STRIDE (texels per vertex = 1 + P + 1 + P + P(P+1)/2).
+// N_NORMAL_TERMS (T = 1 + P + P(P+1)/2), BASIS_ATTRIBUTES (the declarations
+// `in vec3 in_basis_k;`, k < P) and BASIS_SUM (`u_alpha[0] * in_basis_0 + ...`, or vec3(0)).
 //
-// u_model is an RGB32F texture holding, for vertex v, MODEL_STRIDE consecutive texels
-// (row-major, u_model_width texels per row) starting at texel index v * MODEL_STRIDE:
-//   [0]                 M_v
-//   [1 + k]             A_kv                   (k < P)
-//   [1 + P]             c0_v                   normal polynomial, see runtime/normals.py
-//   [2 + P + k]         c_kv
-//   [2 + 2P + j]        c_klv for the j-th pair k <= l (row-major upper triangle)
+// M and A are vertex attributes (in_mean, in_basis_k): llvmpipe fetches attributes for 8
+// vertices at a time, far cheaper than texel fetches. The T normal coefficients do not fit
+// in the 16 attributes GL guarantees; they live in u_normal_terms, an RGBA32F texture
+// 2^NORMAL_TEXTURE_SHIFT texels wide (define), texel v * T + t holding the coefficient of monomial t of vertex v (order of
+// runtime.normals.normal_coefficients: c0, c_k, then c_kl for k <= l, row-major).
 
-uniform sampler2D u_model;
-uniform int u_model_width;
+BASIS_ATTRIBUTES
+in vec3 in_mean;
+
 uniform float u_alpha[N_PARAMS_ARRAY];
-
-vec3 model_texel(int vertex, int slot) {
-    int i = vertex * MODEL_STRIDE + slot;
-    return texelFetch(u_model, ivec2(i % u_model_width, i / u_model_width), 0).xyz;
-}
+// The monomials of the normal polynomial at alpha, computed on the CPU once per frame:
+// [1, alpha_k, alpha_k alpha_l (k <= l)], so the shader is one dot product per vertex.
+uniform float u_monomials[N_NORMAL_TERMS];
+uniform sampler2D u_normal_terms;
 
 // P(alpha) = M + sum_k alpha_k A_k   (Eq. 4; runtime.model.articulate)
-vec3 articulated_position(int vertex) {
-    vec3 p = model_texel(vertex, 0);
-    for (int k = 0; k < N_PARAMS; ++k) {
-        p += u_alpha[k] * model_texel(vertex, 1 + k);
-    }
-    return p;
+vec3 articulated_position() {
+    return in_mean + BASIS_SUM;
 }
 
 // Exact area-weighted vertex normal: n = c0 + sum_k a_k c_k + sum_{k<=l} a_k a_l c_kl,
 // normalised; (0, 0, 1) where it vanishes (runtime.model.vertex_normals).
 vec3 articulated_normal(int vertex) {
-    int slot = 1 + N_PARAMS;
-    vec3 n = model_texel(vertex, slot++);
-    for (int k = 0; k < N_PARAMS; ++k) {
-        n += u_alpha[k] * model_texel(vertex, slot++);
-    }
-    for (int k = 0; k < N_PARAMS; ++k) {
-        // Horner-like: alpha_k * sum_{l>=k} alpha_l c_kl
-        vec3 inner = vec3(0.0);
-        for (int l = k; l < N_PARAMS; ++l) {
-            inner += u_alpha[l] * model_texel(vertex, slot++);
-        }
-        n += u_alpha[k] * inner;
+    int first = vertex * N_NORMAL_TERMS;
+    vec3 n = vec3(0.0);
+    for (int t = 0; t < N_NORMAL_TERMS; ++t) {
+        int i = first + t;
+        n += u_monomials[t] * texelFetch(u_normal_terms, ivec2(i & ((1 << NORMAL_TEXTURE_SHIFT) - 1), i >> NORMAL_TEXTURE_SHIFT), 0).xyz;
     }
     float len = length(n);
     return len > 1e-20 ? n / len : vec3(0.0, 0.0, 1.0);

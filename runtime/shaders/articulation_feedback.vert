@@ -7,6 +7,6 @@ out vec3 out_position;
 out vec3 out_normal;
 
 void main() {
-    out_position = articulated_position(gl_VertexID);
+    out_position = articulated_position();
     out_normal = articulated_normal(gl_VertexID);
 }

@@ -141,3 +141,33 @@ def test_stop_ends_the_run_cleanly(make_renderer, package):
         stats = player.run(endless(), ListSink())
     # The endless source stops being read, and the run returns instead of hanging.
     assert stats.frames <= 8 and stats.lines <= 6
+
+
+def test_fast_mode_reader_stays_a_bounded_number_of_samples_ahead(make_renderer, package):
+    from runtime.player import FAST_QUEUE_SAMPLES
+
+    renderer = make_renderer(package, size=(16, 16))
+    n_lines = FAST_QUEUE_SAMPLES * 4
+    consumed = []
+
+    def lines():
+        for k in range(n_lines):
+            consumed.append(k)
+            yield json_line(k / 25, jaw_open=0.01 * k)
+
+    class CountingSink:
+        def __init__(self):
+            self.ahead = []
+
+        def write(self, image):
+            # The first frame waits: an unbounded reader would parse every line meanwhile.
+            if not self.ahead:
+                time.sleep(0.3)
+            self.ahead.append(len(consumed) - (len(self.ahead) + 1))
+
+    sink = CountingSink()
+    stats = StreamPlayer(renderer, parser(), fps=25, paced=False).run(lines(), sink)
+    assert stats.frames == n_lines
+    # Queue + the sample in the reader's hand + the one the renderer took (+1 for the count).
+    assert max(sink.ahead) <= FAST_QUEUE_SAMPLES + 3
+    assert max(sink.ahead) >= FAST_QUEUE_SAMPLES  # the reader did run ahead while it could

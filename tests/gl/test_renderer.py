@@ -236,3 +236,78 @@ def test_backends_agree(make_own_renderer, package):
         np.testing.assert_array_equal(a, b)
     else:
         assert np.mean(np.any(a != b, axis=-1)) < 0.05
+
+
+def _patched(package, mode):
+    """The sphere with layers equal to layer 0 (convex) or zero (linear) outside one patch.
+
+    The patch, u in [0.4, 0.6] and v in [0.3, 0.5], faces the front camera (u = 0.5 is +z).
+    """
+    from runtime.package import Textures
+
+    images = package.textures.images.copy()
+    _, height, width, _ = images.shape
+    rows = slice(int(0.5 * height), int(0.7 * height))  # row = (1 - v) * H
+    cols = slice(int(0.4 * width), int(0.6 * width))
+    patch = np.zeros((height, width), bool)
+    patch[rows, cols] = True
+    if mode == "convex":
+        images[1:, ~patch] = images[0, ~patch]
+    else:
+        images[1:, ~patch] = 0
+    return dataclasses.replace(package, textures=Textures(mode, images, package.textures.weights)), patch
+
+
+@pytest.mark.parametrize("fixture, mode", [("package", "convex"), ("linear_package", "linear")])
+def test_single_layer_triangles_draw_the_same_image_as_full_blending(make_renderer, request, fixture, mode):
+    package, _ = _patched(request.getfixturevalue(fixture), mode)
+    alpha = np.array([0.5, 1.0, 1.5, -0.5, 0.3, 0.2])
+    fast = make_renderer(package, size=(96, 96), texture_blending="per_fragment")
+    image = fast.render(alpha)
+    (state,) = fast._view_cache.values()
+    n_same, n_zero, n_blend = state.groups
+    # Not vacuous: many triangles take one sample (this 64 x 32 texture is small against the
+    # filter padding of a few texels), the patch's take K.
+    assert (n_zero if mode == "linear" else n_same) > len(package.faces) // 4 and n_blend > 0
+    reference = make_renderer(package, size=(96, 96), texture_blending="per_fragment")
+    reference._single_program = None  # every triangle samples all K layers
+    expected = reference.render(alpha)
+    difference = np.abs(image.astype(int) - expected.astype(int))
+    assert difference.max() <= 1  # float rounding of sum_k w_k T0 vs (sum_k w_k) T0 only
+    # ... and the patch is drawn with its own colours (the weights matter there).
+    assert np.abs(fast.render(-alpha).astype(int) - image.astype(int)).max() > 10
+
+
+def test_triangles_over_differing_texels_sample_every_layer(make_renderer, package):
+    patched, patch = _patched(package, "convex")
+    renderer = make_renderer(patched, size=(96, 96), texture_blending="per_fragment")
+    camera = renderer.camera
+    indices, (n_same, n_zero, n_blend) = renderer._classify_faces(
+        camera.projection_matrix(1.0) @ camera.view_matrix(), (96, 96))
+    order = np.frombuffer(indices, np.int32).reshape(-1, 3)
+    single = order[: n_same + n_zero]
+    height, width = patch.shape
+    uv = patched.uv[single]  # (n, 3, 2)
+    cols = (uv[..., 0] * width).astype(int).clip(0, width - 1)
+    rows = ((1.0 - uv[..., 1]) * height).astype(int).clip(0, height - 1)
+    # No single-layer triangle has a corner on the patch (its UV box is padded beyond that).
+    assert not patch[rows, cols].any()
+    assert sorted(map(tuple, order)) == sorted(map(tuple, patched.faces))  # a permutation
+
+
+@pytest.mark.parametrize("fixture, mode", [("package", "convex"), ("linear_package", "linear")])
+def test_per_texel_reblending_only_the_differing_tiles_equals_a_full_blend(make_renderer, request, fixture, mode):
+    from runtime.package import Textures
+
+    source = request.getfixturevalue(fixture)
+    # 4x larger texture (256 x 128): 8 x 4 tiles of 32 texels, the patch covers a few.
+    big = source.textures.images.repeat(4, axis=1).repeat(4, axis=2)
+    package, _ = _patched(dataclasses.replace(source, textures=Textures(mode, big, source.textures.weights)), mode)
+    first, second = np.array([0.5, 1.0, 1.5, -0.5, 0.3, 0.2]), np.array([-1.0, -0.5, 0.5, 1.0, -0.2, 0.4])
+    renderer = make_renderer(package, size=(96, 96), texture_blending="per_texel")
+    renderer.render(first)
+    assert renderer._tile_vao is not None and 0 < renderer._n_dirty_tiles < 32
+    partial = renderer.render(second)  # re-blends the dirty tiles only
+    fresh = make_renderer(package, size=(96, 96), texture_blending="per_texel").render(second)
+    assert np.abs(partial.astype(int) - fresh.astype(int)).max() <= 1
+    assert np.abs(partial.astype(int) - renderer.render(first).astype(int)).max() > 10  # the patch changed

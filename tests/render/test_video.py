@@ -158,3 +158,37 @@ def test_empty_video_is_refused(tmp_path):
     with pytest.raises(ValueError, match="no frames"):
         _encode(tmp_path / "v.mp4", n=0)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_frames_are_copied_so_the_caller_may_reuse_its_buffer(tmp_path):
+    # The encoder runs on a worker thread: write() must copy, or a caller that renders the
+    # next frame into the same buffer (as play and the stream player do) would race it.
+    path = tmp_path / "v.mp4"
+    image = np.empty((H, W, 4), np.uint8)
+    with VideoWriter(path, fps=FPS, size=(W, H), quiet=True, buffers=1, threads=1) as video:
+        for k in range(N):
+            image[..., :3] = _frame(k)
+            image[..., 3] = 7
+            video.write(image)
+            image[...] = 255  # overwritten at once
+    with av.open(str(path)) as c:
+        frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    assert len(frames) == N
+    for k in range(N):
+        assert _psnr(frames[k], _frame(k)) > 30
+    assert _psnr(frames[3], _frame(9)) < 30
+
+
+def test_an_encoder_error_surfaces_and_leaves_nothing(tmp_path):
+    path = tmp_path / "v.mp4"
+    with pytest.raises(av.FFmpegError, match="invalid preset|Invalid argument"):
+        with VideoWriter(path, fps=FPS, size=(W, H), quiet=True, preset="nonsense") as video:
+            for k in range(N):
+                video.write(_frame(k))
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("option, value", [("threads", -1), ("threads", 1.5), ("buffers", 0)])
+def test_bad_encoder_options_are_refused(tmp_path, option, value):
+    with pytest.raises(ValueError, match=option):
+        VideoWriter(tmp_path / "v.mp4", fps=FPS, size=(W, H), **{option: value})
