@@ -430,12 +430,13 @@ class Renderer:
         """
         import moderngl
 
+        # Passed to moderngl as the array itself (buffer protocol): no bytes copy on the way.
         images = np.ascontiguousarray(textures.images)
         k, h, w, c = images.shape
         dtype = "f1" if images.dtype == np.uint8 else "f2"
         # Image row y goes to texel row y (row 0, the top, first): no copy to flip; the head
         # samples (u, 1 - v).
-        self._texture_array = self._keep(ctx.texture_array((w, h, k), c, images.tobytes(), dtype=dtype))
+        self._texture_array = self._keep(ctx.texture_array((w, h, k), c, images, dtype=dtype))
         self._texture_array.build_mipmaps()
         # Bilinear in the nearest mip level: trilinear costs a sixth of a 512 x 512 frame on
         # llvmpipe (K layers per fragment) for no visible gain on a face.
