@@ -584,8 +584,11 @@ def _validate_values(path, manifest, arrays):
         raise PackageFormatError(
             path, "faces.npy", f"vertex indices in [0, {n_vertices})", f"face {bad} = {faces[bad].tolist()}"
         )
-    if "textures" in arrays and arrays["textures"].dtype == np.float16 and not np.isfinite(arrays["textures"]).all():
-        raise PackageFormatError(path, "textures.npy", "finite values", "NaN or inf")
+    if "textures" in arrays and arrays["textures"].dtype == np.float16:
+        # Layer by layer, so the check's temporary is one layer, not a second texture stack.
+        for k, layer in enumerate(arrays["textures"]):
+            if not np.isfinite(layer).all():
+                raise PackageFormatError(path, "textures.npy", "finite values", f"NaN or inf in texture {k}")
     for key in ("fleshpoints",):
         for label, location in manifest.get(key, {}).items():
             if not 0 <= location[0] < len(faces):

@@ -176,6 +176,28 @@ def _write_uniform(program, name, data):
         program[name].write(data)
 
 
+def _layer_masks(images):
+    """Texels where some layer differs from layer 0, and where some layer but 0 is non-zero.
+
+    Parameters
+    ----------
+    images : (K, H, W, C) array
+
+    Returns
+    -------
+    differs, nonzero : (H, W) bool arrays
+        Computed one layer at a time, so the temporaries are one layer's size rather than a
+        second copy of the texture stack.
+    """
+    _, h, w, _ = images.shape
+    differs = np.zeros((h, w), dtype=bool)
+    nonzero = np.zeros((h, w), dtype=bool)
+    for layer in images[1:]:
+        differs |= np.any(layer != images[0], axis=2)
+        nonzero |= np.any(layer != 0, axis=2)
+    return differs, nonzero
+
+
 def _colour(value, name):
     rgba = tuple(float(x) for x in value)
     if len(rgba) not in (3, 4) or not all(0.0 <= x <= 1.0 for x in rgba):
@@ -466,8 +488,7 @@ class Renderer:
             # Where each layer differs from layer 0 (any channel), and where a layer other than
             # layer 0 is non-zero: summed-area tables, so that _classify_faces can ask whether
             # a texel rectangle holds any such texel in O(1).
-            differs = np.any(images[1:] != images[:1], axis=(0, 3))
-            nonzero = np.any(images[1:] != 0, axis=(0, 3))
+            differs, nonzero = _layer_masks(images)
             self._difference_tables = (_summed_area(differs), _summed_area(nonzero))
         self._blended_weights = None  # weights the albedo texture currently holds
         self._tile_vao = None
@@ -492,8 +513,7 @@ class Renderer:
             padded[:h, :w] = mask
             return padded.reshape(rows, tile, cols, tile).any(axis=(1, 3))
 
-        differs = per_tile(np.any(images[1:] != images[:1], axis=(0, 3)))
-        nonzero = per_tile(np.any(images[1:] != 0, axis=(0, 3)))
+        differs, nonzero = (per_tile(mask) for mask in _layer_masks(images))
         same, zero = ~differs, ~nonzero
         dirty = ~same & ~zero
         self._tiles_need_sum = bool(np.any(same & ~zero))  # hold sum_k w_k * T_0
@@ -943,9 +963,13 @@ class Renderer:
 
 
 def _summed_area(mask):
-    """(H + 1, W + 1) int64 summed-area table of a (H, W) bool mask (row/column 0 are zero)."""
-    table = np.zeros((mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.int64)
-    np.cumsum(np.cumsum(mask, axis=0), axis=1, out=table[1:, 1:])
+    """(H + 1, W + 1) int32 summed-area table of a (H, W) bool mask (row/column 0 are zero).
+
+    int32 holds any count up to 2**31 texels, and halves the table against int64.
+    """
+    table = np.zeros((mask.shape[0] + 1, mask.shape[1] + 1), dtype=np.int32)
+    np.cumsum(mask, axis=0, dtype=np.int32, out=table[1:, 1:])
+    np.cumsum(table[1:, 1:], axis=1, out=table[1:, 1:])
     return table
 
 
