@@ -14,6 +14,19 @@ units; the columns c_k (mm per SD) are the low-definition articulation basis. Th
 compares the mean displacement of the DOF's points along an axis (``"+y"``: up, ``"-y"``: down,
 ``"+z"``: forward) or, for ``"aperture"``, the upper points' mean dy minus the lower points'
 (upper and lower of the mouth line, the mean height of the lip points at the mean shape).
+
+Two refinements (measured on 60-frame phantom sessions with 0.2 mm noise, seeds 0-4):
+
+- Significance: a coefficient of c_k smaller than ``significance`` (3) standard errors
+  (sigma_j / |s_k|, sigma_j the noise SD of coordinate j from the residual of a first pass) is
+  set to zero. Without it the still coordinates' noise coefficients (sigma / sqrt(T) each, over
+  hundreds of coordinates) tilt each column by ~0.8 mm out of the true subspace: the largest
+  principal angle to the truth falls from 17-19 to 8-12 degrees.
+- Rotations: after a rotation DOF (jaw_open), its second-order field q = omega x c / 2 times
+  (s^2 - 1, orthogonal to s) is taken out of its own points' residual (see ``guided_pca``),
+  so the chin's retraction with the square of the jaw rotation does not go into jaw_advance
+  (track correlation of jaw_advance 0.96-0.98 -> 0.98-0.99). ``steps`` carries q so
+  :func:`guided_scores` does the same.
 """
 
 from __future__ import annotations
@@ -127,6 +140,29 @@ def _points_of(spec, groups, labels, mean, lip_y):
     return idx
 
 
+#: DOFs that are rotations (DESIGN.md: the jaw opens by rotating about the condyles).
+ROTATIONS = ("jaw_open",)
+
+
+def _rotation_rate(points, displacement):
+    """omega (3,) of the rigid motion ``displacement_i ~ omega x points_i + v`` (least squares).
+
+    Parameters
+    ----------
+    points : (M, 3) millimetres; displacement : (M, 3) millimetres per SD
+    """
+    m = len(points)
+    design = np.zeros((3 * m, 6))
+    px, py, pz = points[:, 0], points[:, 1], points[:, 2]
+    # omega x p = (wy pz - wz py, wz px - wx pz, wx py - wy px)
+    design[0::3, 1], design[0::3, 2] = pz, -py
+    design[1::3, 0], design[1::3, 2] = -pz, px
+    design[2::3, 0], design[2::3, 1] = py, -px
+    design[0::3, 3] = design[1::3, 4] = design[2::3, 5] = 1.0
+    sol = np.linalg.lstsq(design, displacement.ravel(), rcond=None)[0]
+    return sol[:3]
+
+
 def _sign_value(spec, column, idx, mean, lip_y, all_idx):
     if spec.sign == "aperture":
         idx = all_idx
@@ -140,46 +176,25 @@ def _sign_value(spec, column, idx, mean, lip_y, all_idx):
     return value if spec.sign[0] == "+" else -value
 
 
-def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE):
-    """Extract the recipe's DOFs from frames of model points.
+def _extract(r, labels, groups, recipe, mean, lip_y, sigma, k_sig, rotations=()):
+    """One guided-PCA pass over the centred frames ``r`` (T, 3N); see :func:`guided_pca`.
 
-    Parameters
-    ----------
-    frames : (T, N, 3) float64, millimetres, head motion removed, no gaps
-    labels : list of str, length N
-    groups : dict of str -> list of str
-    recipe : sequence of DofSpec
-
-    Returns
-    -------
-    ArticulationModel
-
-    Raises
-    ------
-    ValueError
-        When a DOF other than ``larynx`` finds none of its points, or the frames do not vary.
+    ``sigma`` (3N,) is the noise SD per coordinate used by the significance test (None: keep
+    every coefficient).
     """
-    x = np.asarray(frames, dtype=np.float64)
-    if x.ndim != 3 or x.shape[1:] != (len(labels), 3):
-        raise ValueError(f"frames must be (T, {len(labels)}, 3), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("frames contain NaN or inf (fill the gaps first)")
-    t_n, n = x.shape[:2]
-    if t_n < 3:
-        raise ValueError(f"guided PCA needs at least 3 frames, found {t_n}")
-    mean = x.mean(axis=0)
-    r = (x - mean).reshape(t_n, 3 * n)
+    t_n, n = r.shape[0], len(labels)
     total = float((r ** 2).sum())
-    if total <= 0:
-        raise ValueError("the frames do not vary: nothing to extract")
-    pos = {s: i for i, s in enumerate(labels)}
-    # The mouth line: the corners' height where the session names them, else the lip points'.
-    corners = [pos[s] for s in ("cheilion_l", "cheilion_r") if s in pos]
-    lips = corners or [pos[s] for g in LIP_GROUPS for s in groups.get(g, ()) if s in pos]
-    lip_y = float(mean[lips, 1].mean()) if lips else float(mean[:, 1].mean())
-
     names, cols, scores, table, notes, steps = [], [], [], [], [], []
     remaining = total
+
+    def significant(coef, regressor):
+        # Coefficient c_j of the regression on a regressor u has standard error sigma_j / |u|:
+        # keep it only where |c_j| > k_sig standard errors.
+        if sigma is None:
+            return coef
+        se = sigma / np.sqrt(float(regressor @ regressor))
+        return np.where(np.abs(coef) > k_sig * se, coef, 0.0)
+
     for spec in recipe:
         idx = _points_of(spec, groups, labels, mean, lip_y)
         if len(idx) == 0:
@@ -197,22 +212,105 @@ def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE):
         if sd <= 1e-12:
             raise ValueError(f"DOF {spec.name!r}: its points do not move once earlier DOFs are removed")
         s = s / sd
-        c = r.T @ s / float(s @ s)
+        c = significant(r.T @ s / float(s @ s), s)
         every = _points_of(DofSpec(spec.name, spec.groups, spec.sign), groups, labels, mean, lip_y)
         sign = 1.0
         if _sign_value(spec, c.reshape(n, 3), idx, mean, lip_y, every) < 0:
             s, c, sign = -s, -c, -1.0
-        steps.append({"name": spec.name, "coords": coords.tolist(), "direction": (sign * vt[0]).tolist(), "sd": sd})
+        step = {"name": spec.name, "coords": coords.tolist(), "direction": (sign * vt[0]).tolist(), "sd": sd}
         r = r - np.outer(s, c)
+        if spec.name in rotations:
+            # A rotation's second-order motion (the chin moving back toward the condyle as the
+            # jaw opens: |p - axis| theta^2 / 2, ~0.1 mm per SD^2 at the chin, the square of a
+            # heavy-tailed score) would otherwise go into a later DOF of the same points (the
+            # advance). It follows from the first-order field: for any rotation, and for
+            # skinning-weighted rotation too, d = theta K x + theta^2/2 K^2 x, so per SD^2 it is
+            # q = omega x c / 2, with omega (rad per SD) the rotation fitted to the column on the
+            # DOF's points. Taken out of the residual with s^2 (centred, orthogonal to s), not
+            # fitted: a fit would take whatever of a later DOF the square happens to correlate
+            # with in a short session. The model itself stays linear.
+            own = _points_of(DofSpec(spec.name, spec.groups, spec.sign), groups, labels, mean, lip_y)
+            omega = _rotation_rate(mean[own], c.reshape(n, 3)[own])
+            q = np.zeros((n, 3))
+            q[own] = 0.5 * np.cross(omega, c.reshape(n, 3)[own])
+            q = q.ravel()
+            skew = float(np.mean(s ** 3))
+            r = r - np.outer(s ** 2 - 1.0 - skew * s, q)
+            step.update(skew=skew, quadratic=q.tolist(), rotation_rad_per_sd=omega.tolist())
+        steps.append(step)
         now = float((r ** 2).sum())
         table.append({"name": spec.name, "points": len(idx), "explained": (remaining - now) / total,
-                      "cumulative": 1.0 - now / total})
+                      "cumulative": 1.0 - now / total, "coefficients": int(np.count_nonzero(c))})
         remaining = now
         names.append(spec.name)
         cols.append(c.reshape(n, 3))
         scores.append(s)
+    return names, cols, scores, table, notes, steps, r
+
+
+def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE, significance=3.0, rotations=ROTATIONS):
+    """Extract the recipe's DOFs from frames of model points.
+
+    Parameters
+    ----------
+    frames : (T, N, 3) float64, millimetres, head motion removed, no gaps
+    labels : list of str, length N
+    groups : dict of str -> list of str
+    recipe : sequence of DofSpec
+    significance : float or None
+        Regression coefficients (of the columns and of the second-order terms) smaller than
+        ``significance`` standard errors are set to zero. A coordinate the DOF does not move
+        gets a coefficient of pure noise, ``sigma / sqrt(T)`` per SD; summed over the hundreds
+        of still coordinates that noise would turn every column out of the true subspace (on
+        60-frame phantom sessions with 0.2 mm noise, 10-12 degrees for the lip DOFs). The noise
+        SD per coordinate comes from the residual of a first pass without the test
+        (``T - P - 1`` degrees of freedom). None: keep every coefficient (one pass).
+    rotations : sequence of str
+        DOFs that are rotations: after each, its second-order motion, predicted from its column
+        (``q = omega x c / 2`` on the DOF's points, omega fitted as a rigid rotation rate to the
+        column there), times its centred square is taken out of the residual. A regression of
+        the residual on the square was tried instead and rejected: in a 60-frame session the
+        square correlates by chance (up to 0.2-0.3) with later DOFs and takes part of them.
+
+    Returns
+    -------
+    ArticulationModel
+
+    Raises
+    ------
+    ValueError
+        When a DOF other than ``larynx`` finds none of its points, or the frames do not vary.
+    """
+    x = np.asarray(frames, dtype=np.float64)
+    if x.ndim != 3 or x.shape[1:] != (len(labels), 3):
+        raise ValueError(f"frames must be (T, {len(labels)}, 3), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("frames contain NaN or inf (fill the gaps first)")
+    if significance is not None and not (np.isfinite(significance) and significance >= 0):
+        raise ValueError(f"significance: expected a number >= 0 or None, found {significance!r}")
+    t_n, n = x.shape[:2]
+    if t_n < 3:
+        raise ValueError(f"guided PCA needs at least 3 frames, found {t_n}")
+    mean = x.mean(axis=0)
+    r = (x - mean).reshape(t_n, 3 * n)
+    if float((r ** 2).sum()) <= 0:
+        raise ValueError("the frames do not vary: nothing to extract")
+    pos = {s: i for i, s in enumerate(labels)}
+    # The mouth line: the corners' height where the session names them, else the lip points'.
+    corners = [pos[s] for s in ("cheilion_l", "cheilion_r") if s in pos]
+    lips = corners or [pos[s] for g in LIP_GROUPS for s in groups.get(g, ()) if s in pos]
+    lip_y = float(mean[lips, 1].mean()) if lips else float(mean[:, 1].mean())
+
+    out = _extract(r, labels, groups, recipe, mean, lip_y, None, None, rotations)
+    if significance is not None:
+        # The noise per coordinate: what the first pass leaves, over its residual degrees of
+        # freedom (the mean and a score per DOF).
+        dof = max(t_n - 1 - len(out[0]), 1)
+        sigma = np.sqrt((out[-1] ** 2).sum(axis=0) / dof)
+        out = _extract(r, labels, groups, recipe, mean, lip_y, sigma, float(significance), rotations)
+    names, cols, scores, table, notes, steps, res = out
     return ArticulationModel(labels=list(labels), mean=mean, columns=np.array(cols), scores=np.stack(scores, axis=1),
-                             names=names, variance=table, notes=notes, residual=r.reshape(t_n, n, 3), steps=steps)
+                             names=names, variance=table, notes=notes, residual=res.reshape(t_n, n, 3), steps=steps)
 
 
 def guided_scores(mean, columns, steps, points):
@@ -235,8 +333,11 @@ def guided_scores(mean, columns, steps, points):
     cols = np.asarray(columns, dtype=np.float64).reshape(len(columns), -1)
     out = np.empty((len(pts), len(steps)))
     for k, st in enumerate(steps):
-        out[:, k] = r[:, st["coords"]] @ np.asarray(st["direction"]) / st["sd"]
-        r = r - np.outer(out[:, k], cols[k])
+        s = r[:, st["coords"]] @ np.asarray(st["direction"]) / st["sd"]
+        out[:, k] = s
+        r = r - np.outer(s, cols[k])
+        if "quadratic" in st:               # the DOF's second-order term, as guided_pca took it out
+            r = r - np.outer(s ** 2 - 1.0 - st["skew"] * s, np.asarray(st["quadratic"]))
     return out
 
 

@@ -23,7 +23,8 @@ def _synthetic(seed=0, t=80):
 
 def test_guided_pca_recovers_subspace_signs_and_variance():
     frames, labels, groups, recipe, alpha, truth = _synthetic()
-    m = guided_pca(frames, labels, groups, recipe=recipe)
+    # The synthetic jaw is a linear field, not a rotation: no second-order term to take out.
+    m = guided_pca(frames, labels, groups, recipe=recipe, rotations=())
     assert m.names == ["jaw_open", "lip_round"]
     angles = scipy.linalg.subspace_angles(m.columns.reshape(2, -1).T, truth.reshape(2, -1).T)
     assert np.degrees(angles).max() < 1e-6
