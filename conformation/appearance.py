@@ -91,7 +91,7 @@ class ShapeFreeTextures:
     weight: np.ndarray
 
 
-def _triangle_pixels(corners, width, height):
+def triangle_pixels(corners, width, height):
     """Pixel centres inside each 2D triangle (vectorised over the triangles' bounding boxes).
 
     Parameters
@@ -156,7 +156,7 @@ def rasterise_uv(uv, faces, size):
         raise ValueError(f"uv must be a finite (V, 2) array, got shape {uv.shape}")
     # Texel (col, row) has its centre at u = (col + 0.5) / W, v = 1 - (row + 0.5) / H.
     pix = np.stack([uv[:, 0] * width - 0.5, (1.0 - uv[:, 1]) * height - 0.5], axis=1)[faces]
-    owner, col, row, bary = _triangle_pixels(pix, width, height)
+    owner, col, row, bary = triangle_pixels(pix, width, height)
     flat = row * width + col
     # A texel on an edge shared by two triangles is claimed by both: keep the last one.
     _, last = np.unique(flat[::-1], return_index=True)
@@ -189,7 +189,7 @@ def depth_map(vertices, faces, camera):
     corners = pixels[faces]
     # Triangles with a corner behind the camera cannot be rasterised between projected corners.
     corners[np.any(depth[faces] <= 0, axis=1)] = np.nan
-    owner, col, row, bary = _triangle_pixels(corners, width, height)
+    owner, col, row, bary = triangle_pixels(corners, width, height)
     inv = np.einsum("mj,mj->m", bary, 1.0 / depth[faces[owner]])
     zbuf = np.full(height * width, np.inf)
     np.minimum.at(zbuf, row * width + col, 1.0 / inv)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .appearance import triangle_pixels
 from .phantom_motion import smoothstep
 from .phantom_sdf import layout
 from .phantom_uv import BODY_V0
@@ -48,31 +49,10 @@ def _texel_points(uv, vertices, faces, body, size):
     tri = faces[body[faces].all(axis=1)]
     # Pixel coordinates: column = u * size - 0.5, row = (1 - v) * size - 0.5 (row 0 = top).
     pix = np.stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5], axis=1)[tri]
-    lo = np.clip(np.ceil(pix.min(axis=1)), 0, size - 1).astype(np.int64)
-    hi = np.clip(np.floor(pix.max(axis=1)), 0, size - 1).astype(np.int64)
-    w = np.maximum(hi[:, 0] - lo[:, 0] + 1, 0)
-    h = np.maximum(hi[:, 1] - lo[:, 1] + 1, 0)
-    counts = w * h
-    owner = np.repeat(np.arange(len(tri)), counts)
-    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    col = lo[owner, 0] + local % w[owner]
-    row = lo[owner, 1] + local // w[owner]
-    a, b, c = pix[owner, 0], pix[owner, 1], pix[owner, 2]
-    # Barycentric coordinates of the texel centre (col, row) in triangle abc.
-    v0, v1 = b - a, c - a
-    px, py = col - a[:, 0], row - a[:, 1]
-    den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
-    ok = np.abs(den) > 1e-12
-    den = np.where(ok, den, 1.0)
-    l1 = (px * v1[:, 1] - v1[:, 0] * py) / den
-    l2 = (v0[:, 0] * py - px * v0[:, 1]) / den
-    l0 = 1.0 - l1 - l2
-    inside = ok & (l0 >= -1e-9) & (l1 >= -1e-9) & (l2 >= -1e-9)
-    t = tri[owner[inside]]
-    bary = np.stack([l0[inside], l1[inside], l2[inside]], axis=1)
-    pos = np.einsum("nk,nkc->nc", bary, vertices[t])
+    owner, col, row, bary = triangle_pixels(pix, size, size)
+    pos = np.einsum("nk,nkc->nc", bary, vertices[tri[owner]])
     points = np.full((size, size, 3), np.nan)
-    points[row[inside], col[inside]] = pos
+    points[row, col] = pos
     vv = np.broadcast_to((1.0 - (np.arange(size) + 0.5) / size)[:, None], (size, size))
     return points, vv
 

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .matching import similarity_from_pairs
+
 __all__ = ["ShapeModelError", "Procrustes", "similarity_align", "generalised_procrustes",
            "ShapeModel", "Fit", "build_model", "save_model", "load_model",
            "reconstruction_curve", "Regression", "regress", "tables", "write_mode_figure",
@@ -50,14 +52,9 @@ def similarity_align(source, target, *, scale=True):
     s : float, r : (3, 3), t : (3,)
         ``target ~ s * source @ r.T + t``.
     """
-    ms, mt = source.mean(axis=0), target.mean(axis=0)
-    a, b = source - ms, target - mt
-    u, sig, vt = np.linalg.svd(b.T @ a)
-    d = np.ones(3)
-    d[2] = np.sign(np.linalg.det(u @ vt)) or 1.0
-    r = u @ np.diag(d) @ vt
-    s = float((sig * d).sum() / (a ** 2).sum()) if scale else 1.0
-    return s, r, mt - s * r @ ms
+    m = similarity_from_pairs(source, target, scale=scale)
+    s = float(np.linalg.norm(m[:3, 0]))
+    return s, m[:3, :3] / s, m[:3, 3]
 
 
 @dataclass

@@ -8,6 +8,7 @@ needs it.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from pathlib import Path
@@ -436,44 +437,18 @@ def run_diff(args):
     return comparison.status
 
 
-def register_convert(subparsers, formatter):
-    from . import cmd_mpeg4
+def _lazy(module, function):
+    """A register function that imports ``talkinghead.MODULE`` only when the parser is built."""
 
-    cmd_mpeg4.register_convert(subparsers, formatter)
+    def register(subparsers, formatter):
+        getattr(importlib.import_module(f"talkinghead.{module}"), function)(subparsers, formatter)
 
-
-def register_export(subparsers, formatter):
-    from . import cmd_mpeg4
-
-    cmd_mpeg4.register_export(subparsers, formatter)
-
-
-def register_ct(subparsers, formatter):
-    from . import cmd_shapes
-
-    cmd_shapes.register_ct(subparsers, formatter)
-
-
-def register_shapes(subparsers, formatter):
-    from . import cmd_shapes
-
-    cmd_shapes.register_shapes(subparsers, formatter)
-
-
-def register_build(subparsers, formatter):
-    from . import cmd_build
-
-    cmd_build.register_build(subparsers, formatter)
-
-
-def register_track(subparsers, formatter):
-    from . import cmd_build
-
-    cmd_build.register_track(subparsers, formatter)
+    return register
 
 
 REGISTRY = (
     register_demo, register_play, register_stream, register_render, register_info, register_phantom,
-    register_build, register_track, register_convert, register_export, register_match, register_ct,
-    register_shapes, register_diff,
+    _lazy("cmd_build", "register_build"), _lazy("cmd_build", "register_track"),
+    _lazy("cmd_mpeg4", "register_convert"), _lazy("cmd_mpeg4", "register_export"), register_match,
+    _lazy("cmd_shapes", "register_ct"), _lazy("cmd_shapes", "register_shapes"), register_diff,
 )
