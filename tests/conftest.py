@@ -23,3 +23,21 @@ def shared_data():
     if not SHARED_DATA.is_dir():
         pytest.skip(f"shared data folder {SHARED_DATA} is absent (CI provides it)")
     return SHARED_DATA
+
+
+def pytest_report_header(config):
+    """Name the headless GL backends this machine offers, so a log says what the GL tiers ran on."""
+    from runtime.platforms import get_platform
+    from runtime.platforms.base import BackendUnavailableError
+
+    found = []
+    for name in ("egl", "osmesa"):
+        platform = get_platform(name)
+        try:
+            ctx = platform.create_context()
+        except BackendUnavailableError as exc:
+            found.append(f"{name}: unavailable ({str(exc).splitlines()[0][:80]})")
+            continue
+        found.append(f"{name}: {ctx.info['GL_RENDERER']}, {ctx.info['GL_VERSION']}")
+        platform.release(ctx)
+    return "GL backends: " + "; ".join(found)
