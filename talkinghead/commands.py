@@ -277,7 +277,8 @@ def run_stream(args):
             signal.signal(signum, handler)
     if not args.quiet:
         latency = ""
-        if stats.latencies:
+        # As fast as possible, every line is read long before its frame: latency means nothing.
+        if stats.latencies and not args.as_fast_as_possible:
             ms = sorted(1000 * v for v in stats.latencies)
             latency = f", latency median {statistics.median(ms):.1f} ms, p99 {ms[min(len(ms) - 1, int(0.99 * len(ms)))]:.1f} ms"
         print(
