@@ -15,7 +15,15 @@ with lens distortion; the first frames are the key visemes [u], [S], [i], then r
    true mesh and texture): PSNR and OpenImageIO's image-diff figures. Geometry: the true mesh of
    the frame (so the figure measures the texture), and the phantom's linear fit M + A alpha
    (what a build gives: shape error included);
-4. memory: a package with seven 1024 x 1024 RGBA float16 textures is saved, loaded and rendered
+4. (``--part build``) the builder end to end: a phantom motion-capture session with photos
+   (``write_phantom_session``: head motion, marker noise, the photo frames named by
+   ``session.toml``, held-out photo frames beside it) is built with ``--texture-model`` linear
+   and convex; the package is rendered by the runtime at each held-out frame's alpha (the
+   builder's own guided-PCA alpha of that frame's markers) from each calibrated camera (moved
+   into the head frame with the builder's head pose of that frame) and compared with the frame's
+   ground-truth lit photo: PSNR and OpenImageIO's image-diff figures; and the package's texture
+   at that alpha against the true shape-free texture (face PSNR);
+5. memory: a package with seven 1024 x 1024 RGBA float16 textures is saved, loaded and rendered
    in a fresh process; tracemalloc peaks (numpy and bytes allocations) are reported as multiples
    of the texture bytes, with the process's peak RSS.
 
@@ -24,6 +32,7 @@ Usage::
     python benchmarks/appearance.py                 # texture 512, photos 640, 30 + 4 frames
     python benchmarks/appearance.py --quick         # texture 256, photos 384, 16 + 3 frames
     python benchmarks/appearance.py --part memory
+    python benchmarks/appearance.py --part build --quick   # texture 256, photos 384, 16 + 3 photo frames
 
 Done means (issue #6): held-out PSNR >= 30 dB (linear) and >= 27 dB (convex) over the face.
 """
@@ -63,7 +72,7 @@ def create_parser():
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--backend", default="auto", choices=("auto", "egl", "osmesa"))
     parser.add_argument("--quick", action="store_true", help="texture 256, photos 384, 16 + 3 frames")
-    parser.add_argument("--part", choices=("all", "models", "memory", "memory-child"), default="all")
+    parser.add_argument("--part", choices=("all", "models", "build", "memory", "memory-child"), default="all")
     parser.add_argument("--package", help=argparse.SUPPRESS)
     return parser
 
@@ -161,6 +170,68 @@ def models(args):
           f"max {fit.max_mm:.2f} mm)")
 
 
+def _head_frame_camera(camera, rotation, translation):
+    """The camera that sees the head-frame mesh as ``camera`` sees the posed one.
+
+    The session's head pose maps the room onto the head frame, ``x_head = R x_room + t``, so
+    ``x_cam = Rc x_room + tc = Rc R^T x_head + (tc - Rc R^T t)``.
+    """
+    from conformation.cameras import CalibratedCamera
+
+    r = camera.R @ rotation.T
+    return CalibratedCamera(K=camera.K, R=r, t=camera.t - r @ translation, size=camera.size,
+                            distortion=camera.distortion, name=camera.name)
+
+
+def build(args):
+    from conformation.build import BuildSettings, build_session, load_generic
+    from conformation.phantom_session import write_phantom_session
+    from conformation.sessions import load_session
+    from render.compare import compare_images
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        phantom = make_phantom(args.seed, texture_size=args.texture_size)
+        info = write_phantom_session(Path(tmp), args.seed, n_frames=60, phantom=phantom, with_textures=False,
+                                     n_photos=args.frames, n_held_out_photos=args.held_out,
+                                     photo_size=args.photo_size, photo_texture_size=args.texture_size,
+                                     backend=args.backend)
+        t_write = time.perf_counter() - t0
+        session = load_session(tmp)
+        generic = load_generic(session.generic_mesh, session.generic_landmarks)
+        held = info["held_out_photos"]
+        print(f"\nbuild: phantom seed {args.seed} session, 60 mocap frames (head motion, 0.2 mm noise); photos of "
+              f"{len(info['photo_frames'])} frames {info['photo_frames'].tolist()} from {len(held.cameras)} cameras "
+              f"({args.photo_size}^2), texture {args.texture_size}^2; held-out frames "
+              f"{info['held_out_frames'].tolist()}; session written in {t_write:.1f} s")
+        for name in ("linear", "convex"):
+            t0 = time.perf_counter()
+            result = build_session(session, generic, settings=BuildSettings(
+                linear=None, levels=0, texture_model=name, texture_size=args.texture_size))
+            t_build = time.perf_counter() - t0
+            look = result.summary["appearance"]
+            print(f"{name}: build {t_build:.1f} s (unwrap {look['unwrap_s']:.1f} s, fit {look['fit_s']:.2f} s); "
+                  f"training fit PSNR mean {look['fit_psnr_db']['mean']:.2f} / min {look['fit_psnr_db']['min']:.2f} dB; "
+                  f"atlas coverage {100 * look['coverage']['mean']:.1f} %")
+            for i, frame in enumerate(info["held_out_frames"]):
+                alpha = result.model.scores[frame]
+                tex_db = psnr(predict(result.package.textures, alpha), held.textures[i], held.face)
+                rotation = session.head_motion.rotations[frame]
+                translation = session.head_motion.translations[frame]
+                cells = []
+                for j, camera in enumerate(held.cameras):
+                    image = _render(result.package, _head_frame_camera(camera, rotation, translation), alpha,
+                                    args.backend)
+                    lit = held.lit[i, j]
+                    fg = (lit.max(axis=-1) > 0) | (image.max(axis=-1) > 0)
+                    c = compare_images(image, lit)
+                    whole, foreground = psnr(image / 255, lit / 255), psnr(image / 255, lit / 255, fg)
+                    cells.append(f"{camera.name} {whole:5.2f}/{foreground:5.2f} dB mean {c.mean:.4f} "
+                                 f"max {c.max_error:.3f} fail {100 * c.n_fail / c.n_pixels:5.2f}% {c.verdict}")
+                print(f"  held-out frame {frame:2d}: texture face PSNR {tex_db:5.2f} dB | render vs lit photo "
+                      "(whole/foreground) | " + " | ".join(cells))
+
+
 def memory_child(path):
     """In a fresh process: load the package and render one frame, under tracemalloc."""
     from runtime.renderer import Renderer
@@ -244,6 +315,8 @@ def main(argv=None):
         return 0
     if args.part in ("all", "models"):
         models(args)
+    if args.part in ("all", "build"):
+        build(args)
     if args.part in ("all", "memory"):
         memory(args)
     return 0

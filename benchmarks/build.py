@@ -59,10 +59,11 @@ def main(argv=None):
         tmp = Path(tmp)
         ph = make_phantom(args.seed)
         t0 = time.perf_counter()
-        info = write_phantom_session(tmp / "s", args.seed, n_frames=args.frames, noise_mm=args.noise, phantom=ph)
+        info = write_phantom_session(tmp / "s", args.seed, n_frames=args.frames, noise_mm=args.noise, phantom=ph,
+                                     photos=False)  # geometry only: photos are benchmarks/appearance.py's
         t_write = time.perf_counter() - t0
         held = write_phantom_session(tmp / "h", args.seed, n_frames=40, noise_mm=args.noise, phantom=ph,
-                                     with_textures=False, trajectory_seed=args.seed + 1000)
+                                     with_textures=False, trajectory_seed=args.seed + 1000, photos=False)
         t0 = time.perf_counter()
         session = load_session(tmp / "s")
         generic = load_generic(session.generic_mesh, session.generic_landmarks)
@@ -94,7 +95,7 @@ def main(argv=None):
 
         # Another seed's mesh as the generic: the neutral match is non-trivial.
         other = write_phantom_session(tmp / "o", args.seed, n_frames=args.frames, noise_mm=args.noise, phantom=ph,
-                                      generic_seed=args.seed + 1, with_textures=False)
+                                      generic_seed=args.seed + 1, with_textures=False, photos=False)
         del other
         t0 = time.perf_counter()
         so = load_session(tmp / "o")

@@ -38,6 +38,7 @@ __all__ = [
     "build_phantom_speaker",
     "build_session",
     "load_generic",
+    "photo_meshes",
     "track_mocap",
     "write_report",
 ]
@@ -64,6 +65,11 @@ class BuildSettings:
     max_edge_ratio: float = 3.0     # fleshpoint triangulation
     facing_mm: float = 12.0         # generic vertices this close to the fleshpoint surface are matched
     sample_frames: int = 30         # frames whose meshes are solved to report the following error
+    # Appearance (method 3.2): 'linear', 'convex', 'none', or None for the default: 'linear'
+    # when the photo frames span the parameters ([1, alpha] of full rank, at least P + 1
+    # frames: the more accurate model), else 'convex' (3 or more frames), else 'none'.
+    texture_model: str | None = None
+    texture_size: int | None = None  # texels (square); default the generic texture's width, else 1024
 
 
 @dataclass
@@ -202,8 +208,153 @@ def _similarity(p, q):
     return similarity_from_pairs(p, q, scale=True)
 
 
+def _generic_textures(generic, p):
+    """The package textures without photos: the generic's own, made to fit P parameters.
+
+    A generic with a texture model of its own (a phantom's key textures and their weights)
+    keeps it, its weights cut or padded to P + 1 columns; a bare image (a scanned head's colour
+    map) becomes T0 of a static linear model (weights ``[[1, 0, ..., 0]]``).
+
+    Returns
+    -------
+    runtime.package.Textures or None, and what was done (for the provenance)
+    """
+    from runtime.package import Textures
+
+    from .texture_models import generic_textures
+
+    textures = generic.textures
+    if textures is None:
+        return None, "none (the generic mesh has no texture)"
+    k = textures.images.shape[0]
+    weights = textures.weights
+    if weights is None and k == 1:
+        return generic_textures(textures.images[0], p), "generic texture as T0 (static)"
+    if weights is not None and np.shape(weights) == (k, p + 1):
+        return Textures(mode=textures.mode, images=textures.images, weights=np.asarray(weights)), \
+            f"generic texture model ({textures.mode}, {k} textures)"
+    # Generic key weights for another number of DOFs: keep the columns in common.
+    w = np.zeros((k, p + 1))
+    if weights is not None and np.shape(weights)[0] == k:
+        src = np.asarray(weights)
+        common = min(src.shape[1], p + 1)
+        w[:, :common] = src[:, :common]
+    else:
+        w[:, 0] = 1.0 / k
+    return Textures(mode=textures.mode, images=textures.images, weights=w), \
+        f"generic texture model ({textures.mode}, {k} textures, weights refitted to {p} parameters)"
+
+
+def photo_meshes(session, matched, deformer, frames):
+    """The deformed hi-def mesh of some frames in the room frame the cameras are calibrated in.
+
+    The transfer follows each frame in the neutral frame's head frame (``matched + K d_f``);
+    the frame's head pose is re-applied: the session's head motion maps a frame onto the
+    neutral one, ``x_head = R x_room + t``, so ``x_room = R^T (x_head - t)``.
+
+    Parameters
+    ----------
+    session : Session
+    matched : (V, 3) float64, the generic matched to the neutral frame, mm
+    deformer : conformation.transfer.FrameDeformer
+    frames : (N,) int, motion-capture frames
+
+    Returns
+    -------
+    (N, V, 3) float64, mm
+    """
+    frames = np.asarray(frames, dtype=np.int64)
+    disp = session.points[frames] - session.neutral_points[None]
+    head = matched[None] + deformer.displacements(disp)
+    rot = session.head_motion.rotations[frames]
+    shift = session.head_motion.translations[frames]
+    # room[n, v, i] = sum_j R[n, j, i] (head[n, v, j] - t[n, j])
+    return np.einsum("nji,nvj->nvi", rot, head - shift[:, None, :])
+
+
+def _default_texture_model(alpha, p):
+    design = np.c_[np.ones(len(alpha)), alpha]
+    if len(alpha) >= p + 1 and np.linalg.matrix_rank(design) == p + 1:
+        return "linear"
+    return "convex" if len(alpha) >= 3 else "none"
+
+
+def _key_labels(labels):
+    """The labels when they name every convex key, else None (keys from the lip extremes)."""
+    from .texture_models import DEFAULT_KEY_LABELS
+
+    names = set(labels)
+    return list(labels) if all(names & set(v) for v in DEFAULT_KEY_LABELS.values()) else None
+
+
+def _appearance(session, generic, settings, model, matched, deformer):
+    """Package textures and the provenance of how they were made (see :class:`BuildSettings`)."""
+    from .appearance import rasterise_uv, shape_free_textures
+    from .texture_models import TEXTURE_MODELS, fit_texture_model, predict, psnr
+
+    requested = settings.texture_model
+    if requested is not None and requested not in TEXTURE_MODELS:
+        raise BuildError(f"texture_model: expected one of {TEXTURE_MODELS} or None, found {requested!r}")
+    p = len(model.names)
+    photos = session.photos
+    if photos is None or requested == "none":
+        textures, how = _generic_textures(generic, p)
+        why = "no photos in the session" if photos is None else "texture model 'none' requested"
+        return textures, {"model": "none", "requested": requested, "textures": how, "reason": why}
+    alpha = model.scores[photos.frames]
+    chosen = requested or _default_texture_model(alpha, p)
+    if chosen == "none":
+        textures, how = _generic_textures(generic, p)
+        return textures, {"model": "none", "requested": requested, "textures": how,
+                          "reason": f"{photos.n_frames} photo frames: too few for a texture model"}
+    if settings.texture_size is not None:
+        size = (int(settings.texture_size),) * 2
+    elif generic.textures is not None:
+        size = (int(generic.textures.images.shape[2]),) * 2
+    else:
+        size = (1024, 1024)
+    if min(size) < 16:
+        raise BuildError(f"texture_size: expected at least 16 texels, found {size[0]}")
+    t0 = time.perf_counter()
+    meshes = photo_meshes(session, matched, deformer, photos.frames)
+    sft = shape_free_textures(meshes, generic.faces, generic.uv, photos.paths, photos.cameras, size=size)
+    t_unwrap = time.perf_counter() - t0
+    # The texels every photo frame saw: where the fit is judged (and the convex weights fitted).
+    seen_all = sft.seen.all(axis=0)
+    labels = [label or session.frame_labels.get(int(f), "") for label, f in zip(photos.labels, photos.frames)]
+    key_labels = _key_labels(labels) if chosen == "convex" else None
+    t0 = time.perf_counter()
+    try:
+        textures = fit_texture_model(chosen, sft.images, alpha, labels=key_labels, n_parameters=p,
+                                     mask=seen_all if seen_all.any() else None)
+    except ValueError as exc:
+        raise BuildError(f"{photos.index}: texture model {chosen!r} on {photos.n_frames} photo frames: {exc}") from None
+    t_fit = time.perf_counter() - t0
+    mask = seen_all if seen_all.any() else None
+    fit_db = [psnr(predict(textures, a), img, mask) for a, img in zip(alpha, sft.images)]
+    covered = rasterise_uv(generic.uv, generic.faces, size).covered
+    coverage = sft.seen[:, covered].mean(axis=1)
+    return textures, {
+        "model": chosen, "requested": requested, "textures": f"fitted to the photos ({textures.mode}, "
+        f"{textures.images.shape[0]} textures)", "photo_frames": photos.frames.tolist(),
+        "labels_for_keys": key_labels is not None if chosen == "convex" else None,
+        "cameras": [c.name for c in photos.cameras], "texture_size": list(size),
+        "coverage": {"mean": float(coverage.mean()), "min": float(coverage.min()),
+                     "seen_by_every_frame": float(seen_all[covered].mean())},
+        # Each photo frame's model texture at its alpha against its own unwrapped texture, over the
+        # texels every frame saw: how well the model fits its training frames (not held out).
+        "fit_psnr_db": {"mean": float(np.mean(fit_db)), "min": float(np.min(fit_db))},
+        "unwrap_s": t_unwrap, "fit_s": t_fit}
+
+
 def build_session(session: Session, generic: Generic, *, settings=None, quiet=True, speaker=None):
     """Build a conformation package from a session and a generic mesh.
+
+    With photos in the session, each photo frame's deformed mesh (head pose re-applied,
+    :func:`photo_meshes`) unwraps its photos into shape-free textures
+    (:func:`conformation.appearance.shape_free_textures`) and ``settings.texture_model``
+    is fitted to them; without photos (or with model 'none') the generic mesh's own texture is
+    used (:func:`_generic_textures`). Provenance ``appearance`` records which, and the fit.
 
     Returns
     -------
@@ -213,7 +364,6 @@ def build_session(session: Session, generic: Generic, *, settings=None, quiet=Tr
         PARAMETER_DESCRIPTIONS,
         ConformationPackage,
         Parameter,
-        Textures,
     )
 
     from .matching import match
@@ -307,22 +457,10 @@ def build_session(session: Session, generic: Generic, *, settings=None, quiet=Tr
     fp_err = np.linalg.norm(recon + offset[None] - session.points, axis=-1)[:, model_idx]
     placed_err = np.linalg.norm(recon - session.points, axis=-1)[:, model_idx]
 
-    textures = generic.textures
-    if textures is not None:
-        weights = textures.weights
-        k = textures.images.shape[0]
-        p = len(model.names)
-        if weights is None or np.shape(weights) != (k, p + 1):
-            # Generic key weights for another number of DOFs: keep the constant part only.
-            w = np.zeros((k, p + 1))
-            if weights is not None and np.shape(weights)[0] == k:
-                src = np.asarray(weights)
-                common = min(src.shape[1], p + 1)
-                w[:, :common] = src[:, :common]
-            else:
-                w[:, 0] = 1.0 / k
-            weights = w
-        textures = Textures(mode=textures.mode, images=textures.images, weights=weights)
+    # 6. Appearance: the photos' shape-free textures and a texture model, or the generic's own.
+    t0 = time.perf_counter()
+    textures, appearance = _appearance(session, generic, settings, model, matched, deformer)
+    timings["appearance_s"] = time.perf_counter() - t0
     parameters = [Parameter(name=n, description=PARAMETER_DESCRIPTIONS.get(n, ""), mean=0.0, sd=1.0, min=-3.0,
                             max=3.0) for n in model.names]
     from runtime import __version__
@@ -354,6 +492,7 @@ def build_session(session: Session, generic: Generic, *, settings=None, quiet=Tr
         "parameter_statistics": {n: {"mean": float(model.scores[:, k].mean()), "sd": float(model.scores[:, k].std()),
                                      "min": float(model.scores[:, k].min()), "max": float(model.scores[:, k].max())}
                                  for k, n in enumerate(model.names)},
+        "appearance": appearance,
         "timings_s": timings,
         # The low-definition model, so track gives new frames alpha exactly as the build did.
         "articulation": {"labels": model_labels, "mean": np.round(model.mean, 5).tolist(),
@@ -482,7 +621,9 @@ def build_phantom_speaker(seed=0, *, quiet=True, n_frames=60, folder=None, setti
     from .sessions import load_session
 
     def run(where):
-        write_phantom_session(where, seed, n_frames=n_frames)
+        # No photos: the demo stays fast and needs no GL to build (the generic phantom's key
+        # textures become the package's, as before).
+        write_phantom_session(where, seed, n_frames=n_frames, photos=False)
         session = load_session(where)
         generic = load_generic(session.generic_mesh, session.generic_landmarks)
         return build_session(session, generic, quiet=quiet,
@@ -544,6 +685,20 @@ def render_figures(package, *, size=(256, 256), sd=2.0, backend="auto", neutral_
     return out
 
 
+def _appearance_html(a):
+    if not a:
+        return ""
+    text = f"Texture model {html.escape(str(a['model']))}: {html.escape(str(a['textures']))}"
+    if "fit_psnr_db" in a:
+        text += (f"; {len(a['photo_frames'])} photo frames from {len(a['cameras'])} cameras, atlas "
+                 f"{a['texture_size'][0]} x {a['texture_size'][1]}, coverage mean {100 * a['coverage']['mean']:.1f} % "
+                 f"of the atlas; fit to the training frames' unwrapped textures: PSNR mean "
+                 f"{a['fit_psnr_db']['mean']:.2f} dB, min {a['fit_psnr_db']['min']:.2f} dB")
+    elif "reason" in a:
+        text += f" ({html.escape(a['reason'])})"
+    return f"<h2>Appearance</h2><p>{text}.</p>"
+
+
 def write_report(result: BuildResult, path, *, figures=True, backend="auto"):
     """Write the build's HTML report (one file, pictures embedded), atomically."""
     from runtime.atomic import atomic_path
@@ -581,6 +736,7 @@ def write_report(result: BuildResult, path, *, figures=True, backend="auto"):
         (f"<li>Fleshpoint reconstruction from M + A alpha (all frames): mean {s['fleshpoint_reconstruction_mm']['mean']:.2f} mm, "
         f"RMS {s['fleshpoint_reconstruction_mm']['rms']:.2f} mm, max {s['fleshpoint_reconstruction_mm']['max']:.2f} mm; "
         f"markers placed from the manifest's locations: {mm(s['fleshpoint_placement_mm'])}.</li></ul>"),
+        _appearance_html(s.get("appearance", {})),
     ]
     if figures:
         parts.append("<h2>The model at -2 and +2 SD</h2>")

@@ -13,11 +13,20 @@
 - ``markers.c3d``, ``session.toml``, the generic mesh ``generic.npz`` (the phantom of
   ``generic_seed``: vertices, faces, uv, key textures) with ``generic_landmarks.json``, and
   ``truth.npz`` (alpha per frame, head poses, noise-free bead positions in the head frame,
-  each bead's triangle and barycentric coordinates on the phantom).
+  each bead's triangle and barycentric coordinates on the phantom);
+- with ``photos=True`` (the default), photos of some frames from three calibrated cameras (the
+  third with lens distortion; :mod:`conformation.phantom_photos`, rendered at the frame's true
+  alpha and head pose, so the cameras are calibrated in the room frame of the motion capture):
+  ``photos/`` (``photos.json``, named by ``session.toml``'s ``[photos]``, ``cameras.json``, the
+  albedo photos, the true shape-free textures in ``truth/``, the lit photos in ``lit/``) for
+  the viseme-labelled frames and evenly spaced others, and ``photos_held_out/`` (same layout,
+  not named by the session) for a few other frames, to check a built package against.
+  Rendering needs a GL context (EGL or OSMesa).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +43,7 @@ __all__ = [
     "PhantomBeads",
     "head_motion",
     "phantom_trajectory",
+    "photo_frames",
     "place_beads",
     "write_generic_npz",
     "write_phantom_session",
@@ -302,8 +312,56 @@ def _toml_list(items):
     return "[" + ", ".join(json.dumps(s) for s in items) + "]"
 
 
-def write_phantom_session(folder, seed=0, *, n_frames=60, generic_seed=None, noise_mm=0.2, n_face=250,
-                          n_gaps=4, with_textures=True, phantom=None, trajectory_seed=None):
+def photo_frames(n_frames, frame_labels, n_photos, n_held_out):
+    """Mocap frames that get photos: the labelled ones first, then evenly spaced others; and
+    held-out frames evenly spaced among the rest.
+
+    Returns
+    -------
+    train : (n_photos,) int64, sorted
+    held_out : (n_held_out,) int64, sorted, disjoint from ``train``
+    """
+    if n_photos + n_held_out > n_frames:
+        raise ValueError(f"{n_photos} + {n_held_out} photo frames for a session of {n_frames} frames")
+    chosen = sorted(frame_labels)[:n_photos]
+    # Odd frames lie between key poses: they add poses the keys do not repeat.
+    others = [f for f in range(n_frames) if f not in set(chosen)]
+    extra = n_photos - len(chosen)
+    if extra > 0:
+        pick = np.linspace(0, len(others) - 1, extra + 2)[1:-1] if extra < len(others) else np.arange(len(others))
+        chosen += [others[int(round(i))] for i in pick]
+    chosen = sorted(set(chosen))
+    rest = [f for f in range(n_frames) if f not in set(chosen)]
+    held = [rest[int(round(i))] for i in np.linspace(0, len(rest) - 1, n_held_out + 2)[1:-1]] if n_held_out else []
+    return np.asarray(chosen, dtype=np.int64), np.asarray(sorted(set(held)), dtype=np.int64)
+
+
+def _write_photos(folder, photos, frames):
+    """write_photo_session, and the lit ground-truth photos in ``lit/f{n:04d}_{camera}.png``."""
+    from render.images import write_image
+
+    from .phantom_photos import write_photo_session
+
+    index = write_photo_session(folder, photos, frame_indices=frames)
+    (folder / "lit").mkdir(exist_ok=True)
+    for i, n in enumerate(frames):
+        for j, camera in enumerate(photos.cameras):
+            write_image(folder / "lit" / f"f{int(n):04d}_{camera.name or j}.png", photos.lit[i, j])
+    return index
+
+
+def _subset(photos, rows):
+    """The PhotoSession of some of its frames."""
+    rows = list(rows)
+    return dataclasses.replace(photos, alpha=photos.alpha[rows], labels=[photos.labels[i] for i in rows],
+                               vertices=photos.vertices[rows], photos=photos.photos[rows], lit=photos.lit[rows],
+                               textures=photos.textures[rows])
+
+
+def write_phantom_session(folder, seed=0, *, n_frames=120, generic_seed=None, noise_mm=0.2, n_face=250,
+                          n_gaps=4, with_textures=True, phantom=None, trajectory_seed=None, photos=True,
+                          n_photos=14, n_held_out_photos=2, photo_size=384, photo_texture_size=256,
+                          backend="auto", context=None):
     """Write a phantom motion-capture session (see the module docstring).
 
     Parameters
@@ -311,6 +369,8 @@ def write_phantom_session(folder, seed=0, *, n_frames=60, generic_seed=None, noi
     folder : str or Path, created if absent
     seed : int, the phantom speaker and the session's randomness
     n_frames : int
+        Frames of the capture (default 120: at 0.2 mm noise the weakest articulation direction
+        needs about that many to be recovered within 10 degrees; 60 frames give 8-12).
     generic_seed : int, optional
         Phantom whose neutral mesh is the generic mesh (default ``seed``: same topology, so the
         build's vertices correspond to the ground truth one to one).
@@ -322,10 +382,19 @@ def write_phantom_session(folder, seed=0, *, n_frames=60, generic_seed=None, noi
     trajectory_seed : int, optional
         Seeds the articulation, head motion, noise and gaps (default ``seed``); another value
         gives held-out frames of the same speaker.
+    photos : bool
+        Render and write photos (see the module docstring; needs GL).
+    n_photos, n_held_out_photos : int
+        Photo frames named by the session, and held-out photo frames beside it.
+    photo_size : int, photo width and height, pixels
+    photo_texture_size : int, texels of the true shape-free textures (the phantom's painted keys)
+    backend : {'auto', 'egl', 'osmesa'}, for the photos when no ``context`` is given
+    context : moderngl.Context, optional, current on this thread (see ``render_photos``)
 
     Returns
     -------
-    dict with the written paths and the truth (``alpha``, ``beads``, ``phantom``)
+    dict with the written paths and the truth (``alpha``, ``beads``, ``phantom``; with photos
+    ``photos`` and ``held_out_photos``: PhotoSession, ``photo_frames``, ``held_out_frames``)
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -371,6 +440,26 @@ def write_phantom_session(folder, seed=0, *, n_frames=60, generic_seed=None, noi
     lines += ["", "[frame_labels]"]
     lines += [f'{k} = {json.dumps(v)}' for k, v in sorted(frame_labels.items())]
     lines += ["", "[generic]", 'mesh = "generic.npz"', 'landmarks = "generic_landmarks.json"', ""]
+    extra = {}
+    if photos:
+        from .phantom_photos import phantom_cameras, render_photos
+
+        train, held = photo_frames(n_frames, frame_labels, n_photos, n_held_out_photos)
+        both = np.concatenate([train, held])
+        textured = ph if ph.texture_size == photo_texture_size else \
+            dataclasses.replace(ph, texture_size=int(photo_texture_size), _textures=None)
+        cameras = phantom_cameras(textured, size=(photo_size, photo_size))
+        poses = np.tile(np.eye(4), (len(both), 1, 1))
+        poses[:, :3, :3], poses[:, :3, 3] = rots[both], trans[both]
+        shot = render_photos(textured, alpha[both], cameras, labels=[frame_labels.get(int(f), "") for f in both],
+                             head_poses=poses, context=context, backend=backend)
+        extra["photos"] = _subset(shot, range(len(train)))
+        extra["held_out_photos"] = _subset(shot, range(len(train), len(both)))
+        extra["photo_frames"], extra["held_out_frames"] = train, held
+        _write_photos(folder / "photos", extra["photos"], train)
+        if len(held):
+            _write_photos(folder / "photos_held_out", extra["held_out_photos"], held)
+        lines += ["[photos]", 'index = "photos/photos.json"', ""]
     with atomic_path(folder / "session.toml") as tmp:
         tmp.write_text("\n".join(lines), encoding="utf-8")
     with atomic_path(folder / "truth.npz", suffix=".npz") as tmp, open(tmp, "wb") as fh:
@@ -380,4 +469,4 @@ def write_phantom_session(folder, seed=0, *, n_frames=60, generic_seed=None, noi
                             noise_mm=noise_mm, gap_labels=np.array([g[0] for g in gaps]),
                             gap_frames=np.array([g[1] for g in gaps]))
     return {"folder": folder, "alpha": alpha, "beads": beads, "phantom": ph, "frame_labels": frame_labels,
-            "gaps": gaps}
+            "gaps": gaps, **extra}

@@ -24,6 +24,9 @@ A session folder holds ``session.toml``::
     name = "jaw_open"
     groups = ["jaw", "chin"]
     sign = "-y"
+    [photos]                           # optional: calibrated photos of some frames (appearance)
+    index = "photos/photos.json"
+    cameras = "photos/cameras.json"    # optional: else the index's own "cameras" entry
 
 or, as ``../shared/data/facecap-session``, a single motion-capture file beside a ``groups.json``
 (``groups``, ``rigid_skull_markers``, ``landmarks``, ``neutral_frame``, ``frame_rate``,
@@ -33,6 +36,13 @@ Head motion is removed per frame by the rigid (Kabsch) fit of the skull markers 
 neutral frame; the residual of that fit is reported per frame. Gaps (C3D residual < 0 or NaN)
 up to ``max_gap`` frames are filled by linear interpolation in the head frame (held at the
 sequence ends) and reported; longer gaps are refused.
+
+A photo index (``[photos] index``, the layout :func:`conformation.phantom_photos.
+write_photo_session` writes) is ``{"cameras": "cameras.json", "frames": [{"frame": n,
+"photos": [one path per camera], "label": str}, ...]}``: ``frame`` is the motion-capture frame
+the photos were taken at, the cameras (:func:`conformation.cameras.read_cameras`) are calibrated
+in the motion capture's room frame, and paths are relative to the index. Other fields (a
+phantom's ``alpha`` and ``truth``) are ground truth for tests and are not read.
 """
 
 from __future__ import annotations
@@ -51,11 +61,13 @@ __all__ = [
     "MOCAP_SUFFIXES",
     "Gap",
     "HeadMotion",
+    "Photos",
     "Session",
     "SessionError",
     "fill_gaps",
     "load_session",
     "remove_head_motion",
+    "read_photos",
     "rigid_fit",
     "session_from_mocap",
 ]
@@ -108,6 +120,30 @@ class HeadMotion:
 
 
 @dataclass
+class Photos:
+    """A session's calibrated photos (appearance, method 3.2).
+
+    Attributes
+    ----------
+    index : Path, the photo index file
+    cameras : list of CalibratedCamera, length C, calibrated in the motion capture's room frame
+    frames : (N,) int64, the motion-capture frame of each photo frame (distinct)
+    paths : list of N lists of C Path, ``paths[n][c]`` frame n's photo from camera c
+    labels : list of N str, the index's label of each frame ('' when none)
+    """
+
+    index: Path
+    cameras: list
+    frames: np.ndarray
+    paths: list
+    labels: list
+
+    @property
+    def n_frames(self):
+        return int(len(self.frames))
+
+
+@dataclass
 class Session:
     """A checked session, head motion removed.
 
@@ -128,6 +164,7 @@ class Session:
     head_motion : HeadMotion
     gaps : list of Gap
     source : dict, what was read (files, units) for the package's provenance
+    photos : Photos or None
     """
 
     root: Path
@@ -146,6 +183,7 @@ class Session:
     head_motion: HeadMotion
     gaps: list = field(default_factory=list)
     source: dict = field(default_factory=dict)
+    photos: Photos | None = None
 
     @property
     def n_frames(self):
@@ -370,6 +408,79 @@ def session_from_mocap(mocap: Mocap, *, root, speaker, groups, skull, neutral, l
     )
 
 
+def read_photos(index_path, n_frames, *, cameras=None, where=None):
+    """Read and check a photo index (see the module docstring).
+
+    Parameters
+    ----------
+    index_path : str or Path
+    n_frames : int, frames of the motion capture (photo frames must lie in [0, n_frames))
+    cameras : str or Path, optional, the camera file (default: the index's ``cameras``)
+    where : str, the session file naming the index, for errors
+
+    Returns
+    -------
+    Photos
+
+    Raises
+    ------
+    SessionError
+        Naming the file and the field at fault (a camera file's own errors included).
+    """
+    from .cameras import CameraFormatError, read_cameras
+
+    index_path = Path(index_path)
+    named = f"{where}: [photos] index: " if where else ""
+    if not index_path.is_file():
+        raise SessionError(f"{named}{index_path}: expected a photo index (JSON), found no such file")
+    try:
+        doc = json.loads(index_path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise SessionError(f"{index_path}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("frames"), list) or not doc["frames"]:
+        raise SessionError(f"{index_path}: frames: expected a non-empty list of photo frames, found "
+                           f"{type(doc.get('frames') if isinstance(doc, dict) else doc).__name__}")
+    folder = index_path.parent
+    if cameras is None:
+        if not isinstance(doc.get("cameras"), str):
+            raise SessionError(f"{index_path}: cameras: expected the camera file's name, found {doc.get('cameras')!r}")
+        cameras = folder / doc["cameras"]
+    cameras = Path(cameras)
+    if not cameras.is_file():
+        raise SessionError(f"{index_path}: cameras: expected a camera file, found no such file {cameras}")
+    try:
+        rig = read_cameras(cameras)
+    except CameraFormatError as exc:
+        raise SessionError(str(exc)) from None
+    if not rig:
+        raise SessionError(f"{cameras}: cameras: expected at least one camera, found none")
+    frames, paths, labels = [], [], []
+    for i, entry in enumerate(doc["frames"]):
+        at = f"{index_path}: frames[{i}]"
+        if not isinstance(entry, dict):
+            raise SessionError(f"{at}: expected an object, found {type(entry).__name__}")
+        f = entry.get("frame")
+        if isinstance(f, bool) or not isinstance(f, int) or not 0 <= f < n_frames:
+            raise SessionError(f"{at}: frame: expected a motion-capture frame in [0, {n_frames}), found {f!r}")
+        if f in frames:
+            raise SessionError(f"{at}: frame: expected distinct frames, found {f} twice")
+        shots = entry.get("photos")
+        if not isinstance(shots, list) or len(shots) != len(rig) or not all(isinstance(p, str) for p in shots):
+            raise SessionError(f"{at}: photos: expected {len(rig)} paths (one per camera of {cameras.name}), "
+                               f"found {shots!r}"[:300])
+        missing = [p for p in shots if not (folder / p).is_file()]
+        if missing:
+            raise SessionError(f"{at}: photos: no such file {missing}")
+        label = entry.get("label", "")
+        if not isinstance(label, str):
+            raise SessionError(f"{at}: label: expected a string, found {label!r}")
+        frames.append(f)
+        paths.append([folder / p for p in shots])
+        labels.append(label)
+    return Photos(index=index_path, cameras=rig, frames=np.asarray(frames, dtype=np.int64), paths=paths,
+                  labels=labels)
+
+
 def _single_mocap(root):
     files = sorted(p for p in root.iterdir() if p.suffix.lower() in MOCAP_SUFFIXES)
     if len(files) != 1:
@@ -412,12 +523,28 @@ def load_session(path, *, generic=None, landmarks=None, max_gap=None):
         gmesh = Path(generic) if generic else (root / gen["mesh"] if "mesh" in gen else None)
         glm = Path(landmarks) if landmarks else (root / gen["landmarks"] if "landmarks" in gen else None)
         recipe = _recipe(doc["recipe"], f"{toml_path}: recipe") if "recipe" in doc else None
-        return session_from_mocap(
+        photos_doc = doc.get("photos")
+        photos = None
+        if photos_doc is not None:
+            if not isinstance(photos_doc, dict) or not isinstance(photos_doc.get("index"), str):
+                raise SessionError(f"{toml_path}: [photos] index: expected the photo index file name, found "
+                                   f"{photos_doc!r}"[:300])
+            cams = photos_doc.get("cameras")
+            if cams is not None and not isinstance(cams, str):
+                raise SessionError(f"{toml_path}: [photos] cameras: expected a file name, found {cams!r}")
+            photos = read_photos(root / photos_doc["index"], mocap.n_frames,
+                                 cameras=None if cams is None else root / cams, where=str(toml_path))
+        session = session_from_mocap(
             mocap, root=root, speaker=doc.get("speaker", root.name), groups=doc.get("groups", {}), skull=skull,
             neutral=mocap_doc.get("neutral_frame", 0), landmarks=doc.get("landmarks"),
             frame_labels=doc.get("frame_labels"), generic_mesh=gmesh, generic_landmarks=glm, recipe=recipe,
             max_gap=int(max_gap if max_gap is not None else mocap_doc.get("max_gap", DEFAULT_MAX_GAP)),
             where=str(toml_path))
+        session.photos = photos
+        if photos is not None:
+            session.source["photos"] = {"index": str(photos.index), "frames": photos.n_frames,
+                                        "cameras": [c.name for c in photos.cameras]}
+        return session
     groups_path = root / "groups.json"
     if not groups_path.is_file():
         raise SessionError(f"{root}: expected session.toml or groups.json, found neither")

@@ -3,7 +3,7 @@
 Examples::
 
     talkinghead phantom --session sess --seed 3          # (wired by the lead: write_phantom_session)
-    talkinghead build sess -o speaker.cpkg --report report.html
+    talkinghead build sess -o speaker.cpkg --report report.html --texture-model convex
     talkinghead build ../shared/data/facecap-session -o facecap.cpkg \\
         --generic ../shared/data/leeperrysmith/LeePerrySmith.glb \\
         --landmarks ../shared/data/leeperrysmith/landmarks.json \\
@@ -38,6 +38,15 @@ def register_build(subparsers, formatter):
                         help="lattice levels of the neutral match (0: similarity only; more levels follow the\n"
                         "coarse fleshpoint surface more closely, and its creases with it)")
     parser.add_argument("--max-gap", type=int, help="longest gap (frames) to interpolate")
+    parser.add_argument("--texture-model", choices=("linear", "convex", "none"),
+                        help="texture model fitted to the session's photos ([photos] in session.toml):\n"
+                        "linear (T0 + sum alpha_k T_k, 7 float16 textures), convex (3 key textures:\n"
+                        "[u], [S], [i] by frame label, else by the lip extremes) or none (the generic\n"
+                        "mesh's own texture, static). Default: linear when the photo frames span the\n"
+                        "six parameters (7 or more frames), else convex; without photos the generic's\n"
+                        "texture is used whatever the choice")
+    parser.add_argument("--texture-size", type=int,
+                        help="texels (square) of the fitted textures (default: the generic texture's, else 1024)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=run_build)
 
@@ -58,14 +67,22 @@ def run_build(args):
 
         raise UserError(f"{args.session}: no generic mesh: give --generic MESH --landmarks JSON")
     generic = load_generic(session.generic_mesh, session.generic_landmarks, texture=args.texture)
-    result = build_session(session, generic, settings=BuildSettings(levels=args.levels), quiet=args.quiet)
+    if args.texture_size is not None and not 16 <= args.texture_size <= 8192:
+        from .commands import UserError
+
+        raise UserError(f"--texture-size: expected 16 to 8192 texels, found {args.texture_size}")
+    settings = BuildSettings(levels=args.levels, texture_model=args.texture_model, texture_size=args.texture_size)
+    result = build_session(session, generic, settings=settings, quiet=args.quiet)
     save_package(result.package, args.output)
     if args.report:
         write_report(result, args.report)
     s = result.summary
+    look = s["appearance"]
+    fit = f", fit PSNR mean {look['fit_psnr_db']['mean']:.1f} dB" if "fit_psnr_db" in look else ""
     print(f"wrote {args.output}: {', '.join(result.model.names)}; variance explained "
           f"{100 * result.model.explained:.1f} %; fleshpoint reconstruction mean "
-          f"{s['fleshpoint_reconstruction_mm']['mean']:.2f} mm; {s['total_s']:.1f} s")
+          f"{s['fleshpoint_reconstruction_mm']['mean']:.2f} mm; textures: {look['model']} "
+          f"({look['textures']}{fit}); {s['total_s']:.1f} s")
 
 
 def register_track(subparsers, formatter):
@@ -95,10 +112,12 @@ def run_track(args):
           f"{info['fit_rms_mm']:.2f} mm")
 
 
-def write_phantom_session(folder, seed=0, *, n_frames=60):
+def write_phantom_session(folder, seed=0, *, n_frames=120):
     """``talkinghead phantom --session DIR --seed N``: write a phantom session; returns a summary line."""
     from conformation.phantom_session import write_phantom_session as write
 
     info = write(folder, seed, n_frames=n_frames)
+    photos = (f"; photos of {len(info['photo_frames'])} frames from {len(info['photos'].cameras)} cameras "
+              f"(held-out photos in {Path(folder) / 'photos_held_out'})") if "photos" in info else ""
     return (f"wrote session {folder}: {len(info['beads'].labels)} points, {n_frames} frames, "
-            f"{len(info['frame_labels'])} labelled; ground truth in {Path(folder) / 'truth.npz'}")
+            f"{len(info['frame_labels'])} labelled{photos}; ground truth in {Path(folder) / 'truth.npz'}")

@@ -21,9 +21,10 @@ DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 def phantom_build(tmp_path_factory):
     root = tmp_path_factory.mktemp("phantom")
     ph = make_phantom(1)
-    info = write_phantom_session(root / "train", 1, n_frames=40, n_face=150, phantom=ph, with_textures=False)
+    info = write_phantom_session(root / "train", 1, n_frames=40, n_face=150, phantom=ph, with_textures=False,
+                                 photos=False)
     held = write_phantom_session(root / "held", 1, n_frames=24, n_face=150, phantom=ph, with_textures=False,
-                                 trajectory_seed=101)
+                                 photos=False, trajectory_seed=101)
     session = load_session(root / "train")
     generic = load_generic(session.generic_mesh, session.generic_landmarks)
     result = build_session(session, generic, settings=BuildSettings(linear=None, levels=0))
@@ -86,7 +87,8 @@ def test_cli_build_and_track(phantom_build, tmp_path):
 
 
 def test_landmark_naming_an_absent_point_is_refused(phantom_build, tmp_path):
-    write_phantom_session(tmp_path, 1, n_frames=16, n_face=60, with_textures=False, phantom=phantom_build[0])
+    write_phantom_session(tmp_path, 1, n_frames=16, n_face=60, with_textures=False, phantom=phantom_build[0],
+                          photos=False)
     text = (tmp_path / "session.toml").read_text().replace('pronasale = "pronasale"', 'pronasale = "nose_tip"')
     (tmp_path / "session.toml").write_text(text)
     with pytest.raises(SessionError, match="nose_tip"):
@@ -108,3 +110,10 @@ def test_real_session_builds_on_the_scanned_head():
     assert 40 < s["generic"]["scale_to_mm"] < 65          # the scan is in ~5 cm units
     assert s["fleshpoint_reconstruction_mm"]["mean"] < 2.0
     assert s["neutral_match"]["landmarks"]["mean"] < 2.0
+
+
+def test_without_photos_the_build_records_no_texture_model(phantom_build):
+    result = phantom_build[4]
+    assert result.package.textures is None           # generic without texture, session without photos
+    assert result.summary["appearance"]["model"] == "none"
+    assert "no photos" in result.summary["appearance"]["reason"]

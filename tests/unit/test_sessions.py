@@ -96,3 +96,55 @@ def test_trc_and_csv_readers_convert_units_and_keep_gaps(tmp_path):
     csv_path.write_text("time,p.x,p.y\n0,1,2\n")
     with pytest.raises(ValueError, match="3 columns per point"):
         read_mocap(csv_path)
+
+
+def _photo_index(tmp_path, frames, n_photos=2):
+    import json
+
+    from conformation.cameras import CalibratedCamera, write_cameras
+
+    cams = [CalibratedCamera(K=[[500, 0, 99.5], [0, 500, 99.5], [0, 0, 1]], R=np.eye(3), t=[0, 0, 500 + 10 * i],
+                             size=(200, 200), name=f"cam{i}") for i in range(2)]
+    write_cameras(tmp_path / "cameras.json", cams)
+    entries = []
+    for f in frames:
+        names = [f"f{f}_{i}.png" for i in range(n_photos)]
+        for n in names:
+            (tmp_path / n).write_bytes(b"")
+        entries.append({"frame": f, "photos": names, "label": "u" if f == 2 else ""})
+    (tmp_path / "photos.json").write_text(json.dumps({"cameras": "cameras.json", "frames": entries}))
+    return tmp_path / "photos.json"
+
+
+def test_photo_index_read_with_cameras_and_frames(tmp_path):
+    from conformation.sessions import read_photos
+
+    photos = read_photos(_photo_index(tmp_path, [2, 5]), 10)
+    assert photos.frames.tolist() == [2, 5] and photos.labels == ["u", ""]
+    assert [c.name for c in photos.cameras] == ["cam0", "cam1"]
+    assert photos.paths[1][0] == tmp_path / "f5_0.png"
+
+
+@pytest.mark.parametrize("frames, n_photos, match", [
+    ([2, 12], 2, r"photos.json: frames\[1\]: frame: expected a motion-capture frame in \[0, 10\), found 12"),
+    ([2, 2], 2, r"frames\[1\]: frame: expected distinct frames"),
+    ([3], 1, r"frames\[0\]: photos: expected 2 paths"),
+])
+def test_photo_index_errors_name_file_and_field(tmp_path, frames, n_photos, match):
+    from conformation.sessions import read_photos
+
+    with pytest.raises(SessionError, match=match):
+        read_photos(_photo_index(tmp_path, frames, n_photos), 10)
+
+
+def test_photo_index_missing_photo_and_bad_camera_file(tmp_path):
+    from conformation.sessions import read_photos
+
+    index = _photo_index(tmp_path, [1])
+    (tmp_path / "f1_1.png").unlink()
+    with pytest.raises(SessionError, match=r"frames\[0\]: photos: no such file \['f1_1.png'\]"):
+        read_photos(index, 10)
+    (tmp_path / "f1_1.png").write_bytes(b"")
+    (tmp_path / "cameras.json").write_text('{"cameras": [{"width": 200, "height": 0}]}')
+    with pytest.raises(SessionError, match=r"cameras.json: cameras\[0\]: height: expected a positive integer"):
+        read_photos(index, 10)
