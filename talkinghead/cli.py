@@ -8,6 +8,7 @@ anything else is a bug and keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 
@@ -48,6 +49,11 @@ def main(argv=None):
             # Library warnings (clamped values, dropped frames) reach the user as one line each.
             warnings.showwarning = _show_warning
             return int(args.run(args) or 0)
+    except BrokenPipeError:
+        # The reader went away (`talkinghead info x | head`): stop quietly, as Unix tools do;
+        # point stdout at /dev/null so the interpreter's final flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except KeyboardInterrupt:
         print(f"talkinghead {args.command}: interrupted", file=sys.stderr)
         return 130
