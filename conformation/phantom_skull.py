@@ -13,12 +13,21 @@ coefficients, so the shape space has exactly that many dimensions)::
     skull(x)    = x + sum_k z_k phi_k(x)                       k = 1..4 (SKULL_MODES)
     mandible(x) = x + sum_k z_k psi_k(x) + sum_j w_j chi_j(x)  (MANDIBLE_COUPLED, _OWN)
 
-``psi_k`` are the mandible's share of the skull modes (breadth widens the jaw, face height
-lengthens the ramus and body, prognathism brings the chin forward): the mandible is partly
-driven by the skull, and the part the skull modes explain is known. ``w`` are the mandible's
-own modes (gonial angle, chin height). Training subjects use a whitened design (the sample
-covariance of [z, w] is the identity), so the sample variances are the designed ones and z and
-w are uncorrelated in the sample too. Each subject is then posed by a small rigid motion.
+``psi_k`` are the mandible's share of the skull modes (breadth widens the back of the jaw,
+face height stretches it vertically, prognathism brings the chin forward): the mandible is
+partly driven by the skull, and the part the skull modes explain is known. ``w`` are the
+mandible's own modes (gonial angle, chin height).
+
+Every field has its rotation and uniform-scale part (least squares over the generic bone's
+vertices, about their centroid) taken out: Procrustes removes similarities, nonlinearly, so
+a mode with a similarity part would not give the designed number of dimensions after
+alignment. What is left beyond them is Procrustes' own curvature (its scale is second order
+in the fields), kept small by the amplitudes. Translations are kept (Procrustes removes them
+exactly) and the mandible's is the skull's field over it, so the jaw moves with the face.
+
+Training subjects use a whitened design (the sample covariance of [z, w] is the identity),
+so the sample variances are the designed ones and z and w are uncorrelated in the sample
+too. Each subject is then posed by a small rigid motion.
 
 CT: intensity in Hounsfield-like units (air -1000, soft tissue 40, bone 1000) with partial
 volume over one voxel and Gaussian noise; the soft tissue is a 10 mm shell around the bones.
@@ -48,6 +57,9 @@ MANDIBLE_COUPLED = ("jaw_breadth<-cranial_breadth", "ramus_height<-face_height",
 MANDIBLE_OWN = ("gonial_angle", "chin_height")
 # Bone and tissue values (HU-like) of the voxelised CT.
 AIR, TISSUE, BONE = -1000.0, 40.0, 1000.0
+# Mandible mode amplitudes per SD: posterior breadth (fraction of x), vertical stretch
+# (fraction of y - 10), chin forward (mm), gonial angle (mm), chin height (mm).
+MANDIBLE_AMPLITUDES = (0.04, 0.06, 2.1, 1.8, 3.6)
 
 
 # ----------------------------------------------------------------------------- fields
@@ -207,20 +219,12 @@ def _step(t, a, b):
     return s * s * (3.0 - 2.0 * s)
 
 
-def skull_displacement(points, z):
-    """Displacement (N, 3) mm of the skull modes at ``points`` (N, 3) for coefficients z (4,).
-
-    phi_1 cranial length: the vault stretches front-back (5.5 % of z + 10, above the orbits);
-    phi_2 cranial breadth: the vault widens (6 % of x); phi_3 face height: the face below the
-    orbits stretches downward (10 % of y - 10); phi_4 prognathism: the lower face moves forward
-    (up to 7 mm at the front).
-    """
-    p = np.asarray(points, dtype=np.float64)
+def _skull_fields(p, z):
+    """The skull modes as designed (before the similarity part is projected out)."""
     x, y, zz = p[:, 0], p[:, 1], p[:, 2]
     vault = _step(y, -20.0, 20.0)
     face = 1.0 - _step(y, -10.0, 20.0)
     front = _step(zz, 15.0, 60.0)
-    z = np.asarray(z, dtype=np.float64).reshape(4)
     d = np.zeros_like(p)
     d[:, 2] += z[0] * 0.055 * (zz + 10.0) * vault
     d[:, 0] += z[1] * 0.06 * x * vault
@@ -229,29 +233,147 @@ def skull_displacement(points, z):
     return d
 
 
-def mandible_displacement(points, z, w):
+def _mandible_fields(p, c):
+    """The mandible modes as designed; c (6,) = [z (4,), w (2,)]."""
+    x, y, zz = p[:, 0], p[:, 1], p[:, 2]
+    d = np.zeros_like(p)
+    d[:, 0] += c[1] * MANDIBLE_AMPLITUDES[0] * x * (1.0 - _step(zz, 10.0, 60.0))
+    d[:, 1] += c[2] * MANDIBLE_AMPLITUDES[1] * (y - 10.0)
+    d[:, 2] += c[3] * MANDIBLE_AMPLITUDES[2] * _step(zz, 40.0, 65.0)
+    gon = np.exp(-((np.abs(x) - 48.0) ** 2 + (y + 80.0) ** 2 + zz ** 2) / (2 * 14.0 ** 2))
+    d[:, 1] -= c[4] * MANDIBLE_AMPLITUDES[3] * gon
+    d[:, 2] -= c[4] * MANDIBLE_AMPLITUDES[3] * gon
+    chin = np.exp(-(x ** 2 + (y + 90.0) ** 2 + (zz - 66.0) ** 2) / (2 * 16.0 ** 2))
+    d[:, 1] -= c[5] * MANDIBLE_AMPLITUDES[4] * chin
+    return d
+
+
+_DEFAULT_REFERENCE = {}
+_SIMILARITY_PARTS = {}
+
+
+def _default_reference(which):
+    """Vertices of the default generic bone (:func:`generic_bones` with its defaults)."""
+    if not _DEFAULT_REFERENCE:
+        g = generic_bones()
+        _DEFAULT_REFERENCE.update(skull=g.skull_vertices, mandible=g.mandible_vertices)
+    return _DEFAULT_REFERENCE[which]
+
+
+def _similarity_parts(fields, n_modes, reference):
+    """Rotation + uniform-scale part of every unit mode field at the reference vertices.
+
+    Least squares over the 7 infinitesimal similarities (3 translations, 3 rotations and a
+    uniform scale about the centroid c) in the vertex-coordinate inner product. Returns
+    c (3,) and A (K, 3, 3) with the part of mode k equal to (x - c) @ A[k].T. The
+    translations are not returned: Procrustes removes them exactly and linearly, and keeping
+    them keeps the mandible under the skull when the face lengthens.
+    """
+    ref = np.ascontiguousarray(reference, dtype=np.float64)
+    key = (n_modes, fields.__name__, ref.shape, hash(ref.tobytes()))
+    if key in _SIMILARITY_PARTS:
+        return _SIMILARITY_PARTS[key]
+    c = ref.mean(axis=0)
+    q = ref - c
+    basis = [np.broadcast_to(np.eye(3)[i], q.shape) for i in range(3)]
+    basis += [np.cross(np.eye(3)[i], q) for i in range(3)] + [q]
+    b = np.stack([v.ravel() for v in basis], axis=1)            # (3V, 7)
+    a = np.zeros((n_modes, 3, 3))
+    for k in range(n_modes):
+        unit = np.zeros(n_modes)
+        unit[k] = 1.0
+        coef = np.linalg.lstsq(b, fields(ref, unit).ravel(), rcond=None)[0]
+        om, s = coef[3:6], coef[6]
+        # (x - c) @ A.T = om x (x - c) + s (x - c)
+        a[k] = np.array([[0, -om[2], om[1]], [om[2], 0, -om[0]], [-om[1], om[0], 0]]) \
+            + s * np.eye(3)
+    _SIMILARITY_PARTS[key] = (c, a)
+    return c, a
+
+
+def _projected(fields, coefficients, points, reference):
+    p = np.asarray(points, dtype=np.float64)
+    coefficients = np.asarray(coefficients, dtype=np.float64)
+    c, a = _similarity_parts(fields, len(coefficients), reference)
+    return fields(p, coefficients) - (p - c) @ np.einsum("k,kij->ij", coefficients, a).T
+
+
+def skull_displacement(points, z, *, reference=None):
+    """Displacement (N, 3) mm of the skull modes at ``points`` (N, 3) for coefficients z (4,).
+
+    phi_1 cranial length: the vault stretches front-back (5.5 % of z + 10, above the orbits);
+    phi_2 cranial breadth: the vault widens (6 % of x); phi_3 face height: the face below the
+    orbits stretches downward (10 % of y - 10); phi_4 prognathism: the lower face moves forward
+    (up to 7 mm at the front). From each field its rotation and uniform-scale part (least
+    squares at the reference vertices, about their centroid) is taken out: a similarity is
+    what Procrustes removes, and removes nonlinearly, so without this the aligned shapes would
+    not span the designed 4 dimensions. What remains is an affine-corrected smooth field,
+    defined everywhere (the CT's inverse warp uses it off the mesh).
+
+    Parameters
+    ----------
+    points : (N, 3) float, mm
+    z : (4,) float, SD units
+    reference : (V, 3) float, optional
+        Vertices whose inner product defines the projection: the generic skull's vertices
+        (default: those of :func:`generic_bones` with its default arguments).
+    """
+    ref = _default_reference("skull") if reference is None else reference
+    return _projected(_skull_fields, np.asarray(z, dtype=np.float64).reshape(4), points, ref)
+
+
+_JAW_TRANSLATIONS = {}
+
+
+def _jaw_translations(reference, skull_reference):
+    """(4, 3) mm: per skull mode, how far the mandible is carried (the mean of the skull's
+    projected field over the mandible's vertices) minus the mean of the mandible's own
+    projected share, so the jaw moves with the face it hangs from."""
+    key = (hash(np.ascontiguousarray(reference, dtype=np.float64).tobytes()),
+           hash(np.ascontiguousarray(skull_reference, dtype=np.float64).tobytes()))
+    if key not in _JAW_TRANSLATIONS:
+        t = np.zeros((4, 3))
+        for k in range(4):
+            unit = np.zeros(6)
+            unit[k] = 1.0
+            carried = skull_displacement(reference, unit[:4], reference=skull_reference)
+            own = _projected(_mandible_fields, unit, reference, reference)
+            t[k] = carried.mean(axis=0) - own.mean(axis=0)
+        _JAW_TRANSLATIONS[key] = t
+    return _JAW_TRANSLATIONS[key]
+
+
+def mandible_displacement(points, z, w, *, reference=None, skull_reference=None):
     """Displacement (N, 3) mm of the mandible: its share of the skull modes z (4,) and its
     own modes w (2,).
 
-    The skull's breadth widens the jaw (6 % of x), its face height stretches the mandible as
-    it stretches the face (10 % of y - 10), its prognathism brings the front forward (up to
-    7 mm); cranial length does not act on the jaw. Own modes: gonial angle (the gonion moves
-    down and back, 6 mm), chin height (the symphysis lengthens downward, 9 mm).
+    The skull's breadth widens the back of the jaw (4 % of x, fading toward the chin), its
+    face height stretches the mandible vertically (6 % of y - 10), its prognathism brings the
+    chin forward (2.1 mm); cranial length does not deform the jaw. Own modes: gonial angle
+    (the gonion moves down and back, 1.8 mm), chin height (the symphysis lengthens downward,
+    3.6 mm); amplitudes per SD in :data:`MANDIBLE_AMPLITUDES`. They are chosen so the five
+    fields, with their similarity part out, each carry more than 5 % of the variance (a near
+    combination of x, y and z stretches would be almost a uniform scale, which Procrustes
+    takes out) and so the aligned shapes' curvature (Procrustes scale is second order in the
+    fields) stays well below the registration noise. As for the skull, each field's rotation
+    and uniform-scale part at the reference vertices is taken out; its translation is
+    replaced by the mean of the skull's field over the mandible, so the jaw moves with the
+    face (translation is what Procrustes removes exactly and linearly).
+
+    Parameters
+    ----------
+    points : (N, 3) float, mm
+    z : (4,) float, SD units
+    w : (2,) float, SD units
+    reference, skull_reference : (V, 3) float, optional
+        The generic mandible's and skull's vertices (default: those of
+        :func:`generic_bones` with its default arguments).
     """
-    p = np.asarray(points, dtype=np.float64)
-    x, y, zz = p[:, 0], p[:, 1], p[:, 2]
-    z = np.asarray(z, dtype=np.float64).reshape(4)
-    w = np.asarray(w, dtype=np.float64).reshape(2)
-    d = np.zeros_like(p)
-    d[:, 0] += z[1] * 0.06 * x
-    d[:, 1] += z[2] * 0.10 * (y - 10.0)
-    d[:, 2] += z[3] * 7.0 * _step(zz, 15.0, 60.0)
-    gon = np.exp(-((np.abs(x) - 48.0) ** 2 + (y + 80.0) ** 2 + zz ** 2) / (2 * 14.0 ** 2))
-    d[:, 1] -= w[0] * 6.0 * gon
-    d[:, 2] -= w[0] * 6.0 * gon
-    chin = np.exp(-(x ** 2 + (y + 90.0) ** 2 + (zz - 66.0) ** 2) / (2 * 16.0 ** 2))
-    d[:, 1] -= w[1] * 9.0 * chin
-    return d
+    ref = _default_reference("mandible") if reference is None else reference
+    sref = _default_reference("skull") if skull_reference is None else skull_reference
+    c = np.concatenate([np.asarray(z, dtype=np.float64).reshape(4),
+                        np.asarray(w, dtype=np.float64).reshape(2)])
+    return _projected(_mandible_fields, c, points, ref) + c[:4] @ _jaw_translations(ref, sref)
 
 
 # ----------------------------------------------------------------------------- subjects
@@ -340,13 +462,14 @@ def true_skull(generic, subject):
     """The subject's skull: generic vertices warped and posed, (V, 3) float64 mm (full,
     also where the scan does not reach)."""
     v = generic.skull_vertices
-    return _apply(subject.pose, v + skull_displacement(v, subject.z))
+    return _apply(subject.pose, v + skull_displacement(v, subject.z, reference=v))
 
 
 def true_mandible(generic, subject):
     """The subject's mandible, (V, 3) float64 mm."""
     v = generic.mandible_vertices
-    return _apply(subject.pose, v + mandible_displacement(v, subject.z, subject.w))
+    return _apply(subject.pose, v + mandible_displacement(
+        v, subject.z, subject.w, reference=v, skull_reference=generic.skull_vertices))
 
 
 def _inverse_warp(y, displacement, iterations=12):
@@ -359,7 +482,7 @@ def _inverse_warp(y, displacement, iterations=12):
 
 
 def voxelise(subject, *, voxel=1.5, noise=40.0, seed=0, lo=(-92, -116, -116),
-             hi=(92, 112, 108)):
+             hi=(92, 112, 108), generic=None):
     """CT volume of a subject: bones warped by its modes, posed, with tissue and noise.
 
     Parameters
@@ -372,6 +495,9 @@ def voxelise(subject, *, voxel=1.5, noise=40.0, seed=0, lo=(-92, -116, -116),
     seed : int
     lo, hi : (3,) float
         Scanner box (head-frame axes), mm; a partial subject's box stops at ``fov_top``.
+    generic : GenericBones, optional
+        The generic bones whose vertices define the modes' similarity projection (see
+        :func:`skull_displacement`); default: :func:`generic_bones` with its defaults.
 
     Returns
     -------
@@ -389,8 +515,12 @@ def voxelise(subject, *, voxel=1.5, noise=40.0, seed=0, lo=(-92, -116, -116),
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     inv = np.linalg.inv(subject.pose)
     local = _apply(inv, grid)
-    xs = _inverse_warp(local, lambda x: skull_displacement(x, subject.z))
-    xm = _inverse_warp(local, lambda x: mandible_displacement(x, subject.z, subject.w))
+    rs = None if generic is None else generic.skull_vertices
+    rm = None if generic is None else generic.mandible_vertices
+    xs = _inverse_warp(local, lambda x: skull_displacement(x, subject.z, reference=rs))
+    xm = _inverse_warp(local, lambda x: mandible_displacement(x, subject.z, subject.w,
+                                                              reference=rm,
+                                                              skull_reference=rs))
     ds = skull_sdf(tuple(xs[:, k].astype(np.float32) for k in range(3)))
     dm = mandible_sdf(tuple(xm[:, k].astype(np.float32) for k in range(3)))
     d = np.minimum(ds, dm)
@@ -455,7 +585,8 @@ def write_skull_set(folder, *, seed=0, n_train=12, n_test=2, voxel=1.5, noise=40
         for i, s in enumerate(subjects):
             d = folder / s.name
             d.mkdir(exist_ok=True)
-            write_nrrd(d / "ct.nrrd", voxelise(s, voxel=voxel, noise=noise, seed=seed + i))
+            write_nrrd(d / "ct.nrrd", voxelise(s, voxel=voxel, noise=noise, seed=seed + i,
+                                               generic=generic))
             save_mesh(d / "truth_skull.ply", true_skull(generic, s), generic.skull_faces)
             save_mesh(d / "truth_mandible.ply", true_mandible(generic, s),
                       generic.mandible_faces)

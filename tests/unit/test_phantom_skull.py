@@ -51,29 +51,57 @@ def test_training_design_is_whitened_and_roles_partial():
 
 
 def test_modes_are_linear_in_their_coefficients(coarse):
-    v = coarse.skull_vertices
+    v, m = coarse.skull_vertices, coarse.mandible_vertices
+    refs = {"reference": m, "skull_reference": v}
     a, b = np.array([1.0, -2, 0.5, 1]), np.array([-0.3, 1, 2, -1])
-    np.testing.assert_allclose(ps.skull_displacement(v, a + b),
-                               ps.skull_displacement(v, a) + ps.skull_displacement(v, b),
-                               atol=1e-12)
-    m = coarse.mandible_vertices
+    np.testing.assert_allclose(ps.skull_displacement(v, a + b, reference=v),
+                               ps.skull_displacement(v, a, reference=v)
+                               + ps.skull_displacement(v, b, reference=v), atol=1e-12)
     np.testing.assert_allclose(
-        ps.mandible_displacement(m, a, [1, 2]),
-        ps.mandible_displacement(m, a, [0, 0]) + ps.mandible_displacement(m, 0 * a, [1, 2]),
-        atol=1e-12)
-    # Cranial length does not act on the mandible; the skull's breadth does.
-    assert np.abs(ps.mandible_displacement(m, [1, 0, 0, 0], [0, 0])).max() == 0
-    assert np.abs(ps.mandible_displacement(m, [0, 1, 0, 0], [0, 0])).max() > 2
+        ps.mandible_displacement(m, a, [1, 2], **refs),
+        ps.mandible_displacement(m, a, [0, 0], **refs)
+        + ps.mandible_displacement(m, 0 * a, [1, 2], **refs), atol=1e-12)
+    # Cranial length does not deform the mandible (it only carries it with the face: one
+    # translation for every vertex); the skull's breadth deforms it.
+    d = ps.mandible_displacement(m, [1, 0, 0, 0], [0, 0], **refs)
+    np.testing.assert_allclose(d - d.mean(axis=0), 0, atol=1e-9)
+    d = ps.mandible_displacement(m, [0, 2, 0, 0], [0, 0], **refs)
+    assert np.abs(d - d.mean(axis=0)).max() > 2
+
+
+def _similarity_basis(v):
+    q = v - v.mean(axis=0)
+    rows = [np.broadcast_to(np.eye(3)[i], q.shape) for i in range(3)]
+    rows += [np.cross(np.eye(3)[i], q) for i in range(3)] + [q]
+    return np.stack([r.ravel() for r in rows], axis=1)          # (3V, 7)
+
+
+def test_modes_have_no_rotation_or_scale_part(coarse):
+    # Every mode field is orthogonal (vertex inner product) to the 3 infinitesimal rotations
+    # and the uniform scale about the centroid, so Procrustes has nothing of a mode to take.
+    v, m = coarse.skull_vertices, coarse.mandible_vertices
+    fields = [ps.skull_displacement(v, np.eye(4)[k], reference=v) for k in range(4)]
+    fields_m = [ps.mandible_displacement(m, c[:4], c[4:], reference=m, skull_reference=v)
+                for c in np.eye(6)[1:]]
+    for verts, fs in ((v, fields), (m, fields_m)):
+        b = _similarity_basis(verts)[:, 3:]
+        for f in fs:
+            f = f - f.mean(axis=0)                   # translations: removed exactly anyway
+            np.testing.assert_allclose(b.T @ f.ravel() / np.linalg.norm(f), 0, atol=1e-8)
+    # The designed fields did have such a part (the projection is doing something).
+    raw = ps._skull_fields(v, np.eye(4)[1])
+    raw = raw - raw.mean(axis=0)
+    assert abs(_similarity_basis(v)[:, 6] @ raw.ravel()) / np.linalg.norm(raw) > 1.0
 
 
 def test_voxelised_ct_surfaces_lie_on_the_true_bones(coarse):
     s = ps.make_subjects(seed=1)[1]                     # a partial scan
     assert s.fov_top is not None
-    vol = ps.voxelise(s, voxel=3.0, noise=40.0)
+    gen = ps.generic_bones(skull_vertices=5000, mandible_vertices=2000, voxel=2.5)
+    vol = ps.voxelise(s, voxel=3.0, noise=40.0, generic=gen)
     surf = isosurface(vol)
     (sv, sf), (mv, mf) = split_mandible(surf.vertices, surf.faces)
     # Every CT vertex lies near the true (posed, warped) bone surface, within a voxel.
-    gen = ps.generic_bones(skull_vertices=5000, mandible_vertices=2000, voxel=2.5)
     d_s = np.linalg.norm(sv - ExactSurface(ps.true_skull(gen, s), gen.skull_faces)
                          .query(sv).points, axis=1)
     d_m = np.linalg.norm(mv - ExactSurface(ps.true_mandible(gen, s), gen.mandible_faces)

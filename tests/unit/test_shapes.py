@@ -110,18 +110,25 @@ def test_procrustes_model_fit_ignores_pose(truth_shapes):
     np.testing.assert_allclose(b.errors, s * a.errors, rtol=1e-6, atol=1e-9)
 
 
-def test_phantom_truth_has_the_designed_number_of_modes(truth_shapes):
-    skulls, mandibles, held, train, _ = truth_shapes
+def test_phantom_truth_has_the_designed_number_of_modes(truth_shapes, coarse):
+    skulls, mandibles, held, _, test = truth_shapes
     skull = build_model(skulls)
     mand = build_model(mandibles)
     # Four skull modes, all needed for 95 %; the fifth carries (almost) nothing.
     assert skull.n_modes_for(0.95) == 4
     assert skull.variance_fraction[3] > 0.05 and skull.variance_fraction[4] < 0.005
-    assert mand.n_modes_for(0.95) == 4
+    # Five mandible dimensions (three driven by the skull, two its own), all needed for
+    # 95 %: the fields carry no similarity part, so Procrustes leaves all five; what is left
+    # beyond them is Procrustes' second-order curvature.
+    assert mand.n_modes_for(0.95) == 5
+    assert mand.variance_fraction[4] > 0.05 and mand.variance_fraction[5] < 0.005
     # Held-out truth lies in the span: reconstruction error with 4 modes is tiny compared
     # with the mean-shape error.
     curve = reconstruction_curve(skull, held, max_modes=6)
     assert curve["mean"][4] < 0.1 * curve["mean"][0]
+    mand_held = np.stack([ps.true_mandible(coarse, s) for s in test])
+    curve = reconstruction_curve(mand, mand_held, max_modes=6)
+    assert curve["mean"][5] < 0.1 * curve["mean"][0]
     assert all(a >= b - 1e-9 for a, b in zip(curve["mean"], curve["mean"][1:]))
     # With every mode, training shapes come back (to the GPA's convergence: the fit aligns
     # each shape onto the model mean afresh).
