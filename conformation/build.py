@@ -65,11 +65,41 @@ class BuildSettings:
     max_edge_ratio: float = 3.0     # fleshpoint triangulation
     facing_mm: float = 12.0         # generic vertices this close to the fleshpoint surface are matched
     sample_frames: int = 30         # frames whose meshes are solved to report the following error
+    # Fleshpoint regression coefficients under this many standard errors are zero (None: keep
+    # all): measurement noise otherwise moves static skin, the cranium included.
+    significance: float | None = 3.0
     # Appearance (method 3.2): 'linear', 'convex', 'none', or None for the default: 'linear'
     # when the photo frames span the parameters ([1, alpha] of full rank, at least P + 1
     # frames: the more accurate model), else 'convex' (3 or more frames), else 'none'.
     texture_model: str | None = None
     texture_size: int | None = None  # texels (square); default the generic texture's width, else 1024
+
+
+def _significant_coefficients(design, targets, significance):
+    """Least-squares coefficients of ``targets`` on ``design``, insignificant slopes set to zero.
+
+    Parameters
+    ----------
+    design : (T, 1 + P) float array, [1, alpha] per frame
+    targets : (T, D) float array, fleshpoint displacement coordinates per frame
+    significance : float or None
+        A slope smaller than this many standard errors (noise SD per coordinate from the fit's
+        residual) is zero; the intercept is always kept. None keeps every coefficient.
+
+    Returns
+    -------
+    (1 + P, D) float64 array
+    """
+    coef = np.linalg.lstsq(design, targets, rcond=None)[0]
+    dof = design.shape[0] - design.shape[1]
+    if significance is None or dof <= 0:
+        return coef
+    residual = targets - design @ coef
+    sigma = np.sqrt(np.sum(residual ** 2, axis=0) / dof)                     # (D,)
+    spread = np.sqrt(np.diag(np.linalg.pinv(design.T @ design)))             # (1 + P,)
+    slopes = coef[1:]
+    slopes[np.abs(slopes) < significance * spread[1:, None] * sigma[None, :]] = 0.0
+    return coef
 
 
 @dataclass
@@ -436,7 +466,7 @@ def build_session(session: Session, generic: Generic, *, settings=None, quiet=Tr
     # fleshpoint displacements: P + 1 solves instead of T (identical M and A). The frames'
     # meshes themselves are solved for a sample of frames, to report how well they follow.
     design = np.concatenate([np.ones((session.n_frames, 1)), model.scores], axis=1)
-    coef = np.linalg.lstsq(design, disp.reshape(session.n_frames, -1), rcond=None)[0]
+    coef = _significant_coefficients(design, disp.reshape(session.n_frames, -1), settings.significance)
     u = deformer.displacements(coef.reshape(len(coef), -1, 3))
     mean, basis = matched + u[0], u[1:]
     sample = np.unique(np.linspace(0, session.n_frames - 1, min(session.n_frames, settings.sample_frames)).astype(int))
