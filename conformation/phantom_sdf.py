@@ -92,7 +92,7 @@ def layout(anatomy):
 # Distance primitives (all take p of shape (..., 3) and return (...,) distances in mm)
 
 
-def _ellipsoid(p, centre, radii):
+def ellipsoid(p, centre, radii):
     # Inigo Quilez's bound: exact on the surface, a good distance estimate nearby. Works on
     # the components (a tuple of three arrays): far cheaper than (..., 3) temporaries.
     qx, qy, qz = ((p[k] - centre[k]) / radii[k] for k in range(3))
@@ -102,7 +102,7 @@ def _ellipsoid(p, centre, radii):
     return k0 * (k0 - 1.0) / np.maximum(k1, 1e-9)
 
 
-def _cone(p, a, b, ra, rb):
+def cone(p, a, b, ra, rb):
     """Capsule from a to b whose radius goes linearly from ra to rb."""
     ab = [b[k] - a[k] for k in range(3)]
     ap = [p[k] - a[k] for k in range(3)]
@@ -111,14 +111,14 @@ def _cone(p, a, b, ra, rb):
     return np.sqrt(dx * dx + dy * dy + dz * dz) - (ra + (rb - ra) * t)
 
 
-def _smin(a, b, k):
+def smin(a, b, k):
     """Polynomial smooth minimum (smooth union) with blend radius k mm."""
     h = np.maximum(k - np.abs(a - b), 0.0) / k
     return np.minimum(a, b) - h * h * k * 0.25
 
 
-def _smax(a, b, k):
-    return -_smin(-a, -b, k)
+def smax(a, b, k):
+    return -smin(-a, -b, k)
 
 
 def head_sdf(points, anatomy, *, carve=True):
@@ -150,46 +150,46 @@ def head_sdf(points, anatomy, *, carve=True):
     lt = a["lip_thickness"]
     hw = 74.0
 
-    d = _ellipsoid(p, (0, 28, -6), (hw, 92, 96))                           # cranium
-    d = _smin(d, _ellipsoid(p, (0, 30, 36), (62, 34, 58)), 14)             # forehead / brow
-    d = _smin(d, _ellipsoid(p, (0, -16, 30), (64, 46, 60)), 16)            # midface
+    d = ellipsoid(p, (0, 28, -6), (hw, 92, 96))                           # cranium
+    d = smin(d, ellipsoid(p, (0, 30, 36), (62, 34, 58)), 14)             # forehead / brow
+    d = smin(d, ellipsoid(p, (0, -16, 30), (64, 46, 60)), 16)            # midface
     jw = a["jaw_width"] * 0.5 / L["sx"]
     chin = (0, my - 36, 84 + jl)
     for s in (-1, 1):
-        d = _smin(d, _ellipsoid(p, (s * 50, -8, 48), (20, 15, 28)), 18)    # cheekbones
-        d = _smin(d, _ellipsoid(p, (s * 33, 4, 70), (17, 10, 14)), 6)      # eyeballs/lids
+        d = smin(d, ellipsoid(p, (s * 50, -8, 48), (20, 15, 28)), 18)    # cheekbones
+        d = smin(d, ellipsoid(p, (s * 33, 4, 70), (17, 10, 14)), 6)      # eyeballs/lids
         # Mandible border, gonion to chin: gives the jaw line and the jaw angle.
         gonion = (s * (jw - 8), my - 18, 2)
-        d = _smin(d, _cone(p, gonion, (s * 14, my - 42, 74 + jl), 9, 10), 22)
-        d = _smin(d, _cone(p, (s * (jw - 14), -22, 0), gonion, 11, 9), 22)  # ramus
-    d = _smin(d, _ellipsoid(p, (0, my - 12, 30 + jl * 0.5), (jw - 6, 36, 52)), 18)  # lower face
-    d = _smin(d, _ellipsoid(p, chin, (20, 14, 14)), 12)                    # chin
-    d = _smin(d, _ellipsoid(p, (0, my + 2, 74 + jl * 0.5), (32, 28, 25)), 12)   # muzzle
-    d = _smin(d, _ellipsoid(p, (0, my + lt * 0.85, lz - 7), (mw, lt, 8.5)), 4)  # upper lip
-    d = _smin(d, _ellipsoid(p, (0, my - lt * 0.95, lz - 8.5), (mw - 1.5, lt * 1.05, 8.5)), 4)
+        d = smin(d, cone(p, gonion, (s * 14, my - 42, 74 + jl), 9, 10), 22)
+        d = smin(d, cone(p, (s * (jw - 14), -22, 0), gonion, 11, 9), 22)  # ramus
+    d = smin(d, ellipsoid(p, (0, my - 12, 30 + jl * 0.5), (jw - 6, 36, 52)), 18)  # lower face
+    d = smin(d, ellipsoid(p, chin, (20, 14, 14)), 12)                    # chin
+    d = smin(d, ellipsoid(p, (0, my + 2, 74 + jl * 0.5), (32, 28, 25)), 12)   # muzzle
+    d = smin(d, ellipsoid(p, (0, my + lt * 0.85, lz - 7), (mw, lt, 8.5)), 4)  # upper lip
+    d = smin(d, ellipsoid(p, (0, my - lt * 0.95, lz - 8.5), (mw - 1.5, lt * 1.05, 8.5)), 4)
     # Nose: bridge and tip as one tapered capsule, plus columella and alae.
     proj = a["nose_projection"]
     tip = (0, sny + 10, 86 + proj)
-    d = _smin(d, _cone(p, (0, ny - 2, 88), tip, 5.5, 8.5), 6)
+    d = smin(d, cone(p, (0, ny - 2, 88), tip, 5.5, 8.5), 6)
     # Nose body between the bridge and the face: without it a tunnel opens under the bridge.
-    d = _smin(d, _cone(p, (0, ny - 6, 84), (0, sny + 6, 88 + proj * 0.5), 6.0, 10.0), 8)
-    d = _smin(d, _ellipsoid(p, (0, sny + 5, 86 + proj * 0.7), (7, 6, 10)), 6)  # columella
+    d = smin(d, cone(p, (0, ny - 6, 84), (0, sny + 6, 88 + proj * 0.5), 6.0, 10.0), 8)
+    d = smin(d, ellipsoid(p, (0, sny + 5, 86 + proj * 0.7), (7, 6, 10)), 6)  # columella
     nwh = a["nose_width"] * 0.5
     for s in (-1, 1):
-        d = _smin(d, _ellipsoid(p, (s * (nwh - 7), sny + 6, 90), (7.5, 7, 9)), 6)  # alae
+        d = smin(d, ellipsoid(p, (s * (nwh - 7), sny + 6, 90), (7.5, 7, 9)), 6)  # alae
         e = a["ear_size"] * 0.5
-        d = _smin(d, _ellipsoid(p, (s * (hw + 2), -4, -8), (6, e, e * 0.55)), 5)  # ears
-        d = _smax(d, -_ellipsoid(p, (s * (hw + 9), -6, -7), (4, e * 0.62, e * 0.33)), 2)  # concha
+        d = smin(d, ellipsoid(p, (s * (hw + 2), -4, -8), (6, e, e * 0.55)), 5)  # ears
+        d = smax(d, -ellipsoid(p, (s * (hw + 9), -6, -7), (4, e * 0.62, e * 0.33)), 2)  # concha
         # Eye sockets: a shallow dent above and around the eyeball.
-        d = _smax(d, -_ellipsoid(p, (s * ex, ey + 3, 90), (16, 9, 9)), 5)
+        d = smax(d, -ellipsoid(p, (s * ex, ey + 3, 90), (16, 9, 9)), 5)
     nr = a["neck_width"] * 0.5
-    d = _smin(d, _cone(p, (0, -60, -18), (0, -240, -20), nr, nr + 4), 24)    # neck
-    d = _smin(d, _ellipsoid(p, (0, -142, 32), (9, 15, 6)), 8)                # larynx
-    d = _smax(d, -(p[1] + 215.0), 6)                                     # neck cut
+    d = smin(d, cone(p, (0, -60, -18), (0, -240, -20), nr, nr + 4), 24)    # neck
+    d = smin(d, ellipsoid(p, (0, -142, 32), (9, 15, 6)), 8)                # larynx
+    d = smax(d, -(p[1] + 215.0), 6)                                     # neck cut
     if carve:
-        slit = _ellipsoid(p, (0, my, lz - 2), (mw + 0.5, 1.4, 16))
-        cavity = _ellipsoid(p, (0, my, L["cavity_z"]), (mw - 4, 9, 12))
-        d = _smax(d, -_smin(slit, cavity, 3), 1.5)
+        slit = ellipsoid(p, (0, my, lz - 2), (mw + 0.5, 1.4, 16))
+        cavity = ellipsoid(p, (0, my, L["cavity_z"]), (mw - 4, 9, 12))
+        d = smax(d, -smin(slit, cavity, 3), 1.5)
     # Back to a distance in the scaled frame (approximately: scale by the mean factor).
     return d * float(np.mean(scale))
 
@@ -224,7 +224,7 @@ def _grid_axes(anatomy):
     return xs * L["sx"], ys * L["sy"], zs * L["sz"]
 
 
-def _taubin(vertices, faces, iterations=6, lam=0.5, mu=-0.53):
+def taubin(vertices, faces, iterations=6, lam=0.5, mu=-0.53):
     """Taubin lambda/mu smoothing with the uniform Laplacian (shrinks far less than Laplace)."""
     n = len(vertices)
     i = faces[:, [0, 1, 2, 1, 2, 0]].ravel()
@@ -268,14 +268,14 @@ def build_mesh(anatomy, *, n_vertices=8000):
     vertices = np.stack([np.interp(verts[:, k], np.arange(len(ax)), ax)
                          for k, ax in enumerate((xs, ys, zs))], axis=1)
     faces = faces.astype(np.int32)
-    vertices = _taubin(vertices, faces)
+    vertices = taubin(vertices, faces)
     import fast_simplification
 
     reduction = max(0.0, 1.0 - n_vertices / len(vertices))
     vertices, faces = fast_simplification.simplify(
         vertices.astype(np.float32), faces, target_reduction=reduction)
     faces = faces.astype(np.int32)
-    vertices = _taubin(vertices.astype(np.float64), faces, iterations=2)
+    vertices = taubin(vertices.astype(np.float64), faces, iterations=2)
     # Orient outward: the signed volume of a closed outward mesh is positive.
     tri = vertices[faces]
     volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0

@@ -44,7 +44,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
+
+from .phantom_sdf import cone, ellipsoid, smax, smin, taubin
 
 __all__ = ["SKULL_MODES", "MANDIBLE_COUPLED", "MANDIBLE_OWN", "skull_sdf", "mandible_sdf",
            "GenericBones", "generic_bones", "skull_displacement", "mandible_displacement",
@@ -65,30 +66,9 @@ MANDIBLE_AMPLITUDES = (0.04, 0.06, 2.1, 1.8, 3.6)
 # ----------------------------------------------------------------------------- fields
 
 
-def _ellipsoid(p, c, r):
-    qx, qy, qz = ((p[k] - c[k]) / r[k] for k in range(3))
-    k0 = np.sqrt(qx * qx + qy * qy + qz * qz)
-    qx, qy, qz = qx / r[0], qy / r[1], qz / r[2]
-    k1 = np.sqrt(qx * qx + qy * qy + qz * qz)
-    return k0 * (k0 - 1.0) / np.maximum(k1, 1e-9)
-
-
 def _capsule(p, a, b, ra, rb=None):
-    rb = ra if rb is None else rb
-    ab = [b[k] - a[k] for k in range(3)]
-    ap = [p[k] - a[k] for k in range(3)]
-    t = np.clip(sum(ap[k] * ab[k] for k in range(3)) / sum(c * c for c in ab), 0.0, 1.0)
-    d = [ap[k] - t * ab[k] for k in range(3)]
-    return np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2) - (ra + (rb - ra) * t)
-
-
-def _smin(a, b, k):
-    h = np.maximum(k - np.abs(a - b), 0.0) / k
-    return np.minimum(a, b) - h * h * k * 0.25
-
-
-def _smax(a, b, k):
-    return -_smin(-a, -b, k)
+    """Capsule from a to b, radius ra (to rb when given): the head phantom's primitive."""
+    return cone(p, a, b, ra, ra if rb is None else rb)
 
 
 def skull_sdf(p):
@@ -98,19 +78,19 @@ def skull_sdf(p):
     ----------
     p : tuple of three arrays (x, y, z), mm, head frame
     """
-    d = _ellipsoid(p, (0, 40, -10), (70, 64, 90))                         # cranial vault
-    d = _smin(d, _ellipsoid(p, (0, -12, -22), (54, 28, 58)), 14)          # skull base
-    d = _smin(d, _ellipsoid(p, (0, 30, 52), (58, 30, 30)), 14)            # frontal / brow
-    d = _smin(d, _ellipsoid(p, (0, -20, 52), (38, 30, 30)), 12)           # maxilla
-    d = _smin(d, _ellipsoid(p, (0, -42, 55), (28, 8, 24)), 8)             # upper alveolar
-    d = _smin(d, _capsule(p, (0, 16, 74), (0, -6, 86), 5.0, 4.0), 6)      # nasal bridge
+    d = ellipsoid(p, (0, 40, -10), (70, 64, 90))                         # cranial vault
+    d = smin(d, ellipsoid(p, (0, -12, -22), (54, 28, 58)), 14)          # skull base
+    d = smin(d, ellipsoid(p, (0, 30, 52), (58, 30, 30)), 14)            # frontal / brow
+    d = smin(d, ellipsoid(p, (0, -20, 52), (38, 30, 30)), 12)           # maxilla
+    d = smin(d, ellipsoid(p, (0, -42, 55), (28, 8, 24)), 8)             # upper alveolar
+    d = smin(d, _capsule(p, (0, 16, 74), (0, -6, 86), 5.0, 4.0), 6)      # nasal bridge
     for s in (-1, 1):
-        d = _smin(d, _ellipsoid(p, (s * 46, -6, 48), (14, 12, 18)), 8)    # cheekbones
-        d = _smin(d, _capsule(p, (s * 52, -8, 40), (s * 60, -10, 0), 5.5), 8)  # zygomatic arch
-        d = _smin(d, _ellipsoid(p, (s * 56, -24, -32), (9, 14, 9)), 8)    # mastoids
+        d = smin(d, ellipsoid(p, (s * 46, -6, 48), (14, 12, 18)), 8)    # cheekbones
+        d = smin(d, _capsule(p, (s * 52, -8, 40), (s * 60, -10, 0), 5.5), 8)  # zygomatic arch
+        d = smin(d, ellipsoid(p, (s * 56, -24, -32), (9, 14, 9)), 8)    # mastoids
     for s in (-1, 1):
-        d = _smax(d, -_ellipsoid(p, (s * 31, 10, 78), (16, 14, 16)), 4)   # orbits
-    d = _smax(d, -_ellipsoid(p, (0, -16, 86), (11, 14, 12)), 3)           # nasal aperture
+        d = smax(d, -ellipsoid(p, (s * 31, 10, 78), (16, 14, 16)), 4)   # orbits
+    d = smax(d, -ellipsoid(p, (0, -16, 86), (11, 14, 12)), 3)           # nasal aperture
     return d
 
 
@@ -129,30 +109,17 @@ def mandible_sdf(p):
         for s in (-1, 1):
             for (x0, z0), (x1, z1) in zip(_ARCH[:-1], _ARCH[1:]):
                 c = _capsule(p, (s * x0, y, z0), (s * x1, y - (2 if x1 > 40 else 0), z1), r)
-                d = c if d is None else _smin(d, c, 6)
-    d = _smin(d, _ellipsoid(p, (0, -86, 70), (14, 8, 8)), 6)              # chin
-    d = _smin(d, _ellipsoid(p, (0, -64, 52), (24, 6, 20)), 6)             # lower alveolar
+                d = c if d is None else smin(d, c, 6)
+    d = smin(d, ellipsoid(p, (0, -86, 70), (14, 8, 8)), 6)              # chin
+    d = smin(d, ellipsoid(p, (0, -64, 52), (24, 6, 20)), 6)             # lower alveolar
     for s in (-1, 1):
-        d = _smin(d, _capsule(p, (s * 48, -80, 0), (s * 50, -46, -4), 7.0, 6.0), 8)  # ramus
-        d = _smin(d, _ellipsoid(p, (s * 50, -43, -4), (10, 5, 7)), 4)     # condyle
-        d = _smin(d, _capsule(p, (s * 46, -62, 14), (s * 44, -46, 20), 4.0, 2.5), 5)  # coronoid
+        d = smin(d, _capsule(p, (s * 48, -80, 0), (s * 50, -46, -4), 7.0, 6.0), 8)  # ramus
+        d = smin(d, ellipsoid(p, (s * 50, -43, -4), (10, 5, 7)), 4)     # condyle
+        d = smin(d, _capsule(p, (s * 46, -62, 14), (s * 44, -46, 20), 4.0, 2.5), 5)  # coronoid
     return d
 
 
 # ----------------------------------------------------------------------------- meshing
-
-
-def _taubin(v, f, iterations=6, lam=0.5, mu=-0.53):
-    n = len(v)
-    i = f[:, [0, 1, 2, 1, 2, 0]].ravel()
-    j = f[:, [1, 2, 0, 0, 1, 2]].ravel()
-    adj = sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)).tocsr()
-    adj.data[:] = 1.0
-    inv = 1.0 / np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1.0)
-    for _ in range(iterations):
-        for factor in (lam, mu):
-            v = v + factor * ((adj @ v) * inv[:, None] - v)
-    return v
 
 
 def _mesh_sdf(sdf, lo, hi, voxel, n_vertices):
@@ -167,11 +134,11 @@ def _mesh_sdf(sdf, lo, hi, voxel, n_vertices):
     verts, faces, _, _ = marching_cubes(field_, level=0.0, spacing=(voxel,) * 3)
     v = verts + np.array([a[0] for a in axes])
     f = faces.astype(np.int64)
-    v = _taubin(v, f)
+    v = taubin(v, f)
     if n_vertices < len(v):
         v, f = fast_simplification.simplify(v.astype(np.float32), f.astype(np.int32),
                                             target_reduction=1.0 - n_vertices / len(v))
-        v = _taubin(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64), 2)
+        v = taubin(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64), 2)
     f = np.asarray(f, dtype=np.int64)
     tri = v[f]
     if np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() < 0:

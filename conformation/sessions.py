@@ -408,6 +408,14 @@ def session_from_mocap(mocap: Mocap, *, root, speaker, groups, skull, neutral, l
     )
 
 
+def _read_json(path):
+    """A JSON file's document; invalid JSON is a SessionError naming the file."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise SessionError(f"{path}: not valid JSON ({exc})") from None
+
+
 def read_photos(index_path, n_frames, *, cameras=None, where=None):
     """Read and check a photo index (see the module docstring).
 
@@ -433,10 +441,7 @@ def read_photos(index_path, n_frames, *, cameras=None, where=None):
     named = f"{where}: [photos] index: " if where else ""
     if not index_path.is_file():
         raise SessionError(f"{named}{index_path}: expected a photo index (JSON), found no such file")
-    try:
-        doc = json.loads(index_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise SessionError(f"{index_path}: not valid JSON ({exc})") from None
+    doc = _read_json(index_path)
     if not isinstance(doc, dict) or not isinstance(doc.get("frames"), list) or not doc["frames"]:
         raise SessionError(f"{index_path}: frames: expected a non-empty list of photo frames, found "
                            f"{type(doc.get('frames') if isinstance(doc, dict) else doc).__name__}")
@@ -548,10 +553,7 @@ def load_session(path, *, generic=None, landmarks=None, max_gap=None):
     groups_path = root / "groups.json"
     if not groups_path.is_file():
         raise SessionError(f"{root}: expected session.toml or groups.json, found neither")
-    try:
-        doc = json.loads(groups_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise SessionError(f"{groups_path}: not valid JSON ({exc})") from None
+    doc = _read_json(groups_path)
     for key in ("groups", "rigid_skull_markers"):
         if key not in doc:
             raise SessionError(f"{groups_path}: {key}: expected a field, found none")
