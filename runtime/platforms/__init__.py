@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 
-from runtime.platforms.base import Binding, BackendUnavailableError, Platform
+from runtime.platforms.base import BackendUnavailableError, Binding, Platform
 
 __all__ = ["BACKENDS", "BackendUnavailableError", "Binding", "Platform", "current_bindings", "get_platform"]
 

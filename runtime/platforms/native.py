@@ -2,7 +2,8 @@
 
 A :class:`NativeLibrary` is the only process-wide state the backends keep: the handle of a
 shared library and the ctypes signatures declared on it. Both are written once, on first use,
-while holding the instance's lock, and never change afterwards; everything about a context
+while holding the instance's lock, and never change afterwards (a library that fails to load
+is not looked for again); everything about a context
 (what is current, what to restore) lives in per-context or per-call objects.
 """
 
@@ -32,6 +33,7 @@ class NativeLibrary:
         self._declare = declare
         self._lock = threading.Lock()
         self._lib = None
+        self._error = None              # the first failure, kept: a missing library stays missing
 
     def get(self):
         """The loaded library.
@@ -42,8 +44,16 @@ class NativeLibrary:
             None of the names loads (the message lists every attempt).
         """
         with self._lock:
+            if self._error is not None:
+                # Looking again (find_library runs a subprocess) would cost every frame that
+                # asks which contexts are current on a machine without this library.
+                raise OSError(str(self._error))
             if self._lib is None:
-                self._lib = self._load()
+                try:
+                    self._lib = self._load()
+                except OSError as error:
+                    self._error = error
+                    raise
             return self._lib
 
     def available(self):
