@@ -28,6 +28,7 @@ from .errors import InputError
 
 __all__ = [
     "HEAD_CHANNELS",
+    "HEAD_RANGES",
     "HEAD_UNITS",
     "PARAMETER_NAMES",
     "ParameterError",
@@ -38,13 +39,17 @@ __all__ = [
     "sort_names",
 ]
 
-#: The standard articulation parameters, in extraction order (DESIGN.md, "Conventions").
+#: The standard articulation parameters, in extraction order (docs/ARCHITECTURE.md, "Conventions").
 PARAMETER_NAMES = ("jaw_open", "lip_round", "lip_open", "lip_raise", "jaw_advance", "larynx")
 
 #: Optional head-pose channels of a track: rotations in degrees, translations in millimetres.
 HEAD_CHANNELS = ("head_pitch", "head_yaw", "head_roll", "head_x", "head_y", "head_z")
 HEAD_UNITS = {"head_pitch": "deg", "head_yaw": "deg", "head_roll": "deg", "head_x": "mm", "head_y": "mm",
               "head_z": "mm"}
+#: Bounds of the head-pose channels: any angle is one within a turn; a head moved more than a
+#: metre has left the picture (degrees, millimetres).
+HEAD_RANGES = {"head_pitch": (-180.0, 180.0), "head_yaw": (-180.0, 180.0), "head_roll": (-180.0, 180.0),
+               "head_x": (-1000.0, 1000.0), "head_y": (-1000.0, 1000.0), "head_z": (-1000.0, 1000.0)}
 
 
 class ParameterError(InputError, KeyError):

@@ -46,7 +46,14 @@ import numpy as np
 from runtime.camera import pose_matrix
 from runtime.errors import InputError, OutputError
 from runtime.limits import check_frame_count
-from runtime.parameters import HEAD_CHANNELS, ParameterWarning, alpha_vector, ignored_note, sort_names
+from runtime.parameters import (
+    HEAD_CHANNELS,
+    HEAD_RANGES,
+    ParameterWarning,
+    alpha_vector,
+    ignored_note,
+    sort_names,
+)
 
 #: Parsed samples the reader may be ahead of the renderer in as-fast-as-possible mode.
 FAST_QUEUE_SAMPLES = 64
@@ -128,6 +135,15 @@ class LineParser:
 
     def parse(self, number, text):
         """A Sample, or None for a blank/comment/header line; ValueError for a bad line."""
+        try:
+            return self._parse(number, text)
+        except RecursionError:
+            raise ValueError("invalid JSON (nested too deeply)") from None
+        except OverflowError:
+            # An integer written out in more digits than a float holds (1e999 as digits).
+            raise ValueError("expected finite numbers, found an integer too large for a float") from None
+
+    def _parse(self, number, text):
         text = text.strip()
         if not text or text.startswith("#"):
             return None
@@ -142,6 +158,11 @@ class LineParser:
         pose = None
         if self.centre is not None and any(name in HEAD_CHANNELS for name in values):
             head = alpha_vector({k: v for k, v in values.items() if k in HEAD_CHANNELS}, HEAD_CHANNELS)
+            bounds = np.array([HEAD_RANGES[name] for name in HEAD_CHANNELS])
+            outside = (head < bounds[:, 0]) | (head > bounds[:, 1])
+            if outside.any():                      # as tracks do: a turn, a metre
+                self.clamped += int(outside.sum())
+                head = np.clip(head, bounds[:, 0], bounds[:, 1])
             pose = pose_matrix(*head, centre=self.centre)
             values = {k: v for k, v in values.items() if k not in HEAD_CHANNELS}
         ignored = set()
@@ -243,6 +264,7 @@ class StreamPlayer:
             raise ValueError(f"fps must be positive, got {fps!r}")
         self.max_frames = max_frames
         self._source_error = None
+        self._ran = False
         self.renderer = renderer
         self.parser = parser
         self.fps = float(fps)
@@ -316,7 +338,13 @@ class StreamPlayer:
         self.stats.frames += 1
 
     def run(self, lines, sink):
-        """Read ``lines`` (an iterable of str) to the end or until :meth:`stop`; returns StreamStats."""
+        """Read ``lines`` (an iterable of str) to the end or until :meth:`stop`; returns StreamStats.
+
+        A player runs once: a second call raises RuntimeError (make a new player).
+        """
+        if self._ran:
+            raise RuntimeError("a StreamPlayer runs once: make a new one for another stream")
+        self._ran = True
         samples = queue.Queue(maxsize=0 if self.paced else FAST_QUEUE_SAMPLES)
         reader = threading.Thread(target=self._reader, args=(lines, samples), daemon=True)
         reader.start()
@@ -324,6 +352,11 @@ class StreamPlayer:
             self._run_paced(samples, sink)
         else:
             self._run_fast(samples, sink)
+        if not self._stop.is_set():
+            # The input ended: the reader has queued its end marker and is finishing; wait for
+            # it so its counts (lines, clamped values, a source error) are final. Stopped, it
+            # may be blocked reading stdin: a daemon thread, left to end with the process.
+            reader.join()
         if self._source_error is not None:
             raise StreamSourceError(f"stream input: {self._source_error}") from self._source_error
         if self.parser.clamped:
@@ -390,14 +423,12 @@ class StreamPlayer:
             if sample is None:
                 break
             t = k * period if sample.t is None else sample.t
-            # Frames strictly before this sample's time hold the previous pose.
-            while (k + 1) * period <= t + 1e-9 and not self._stop.is_set():
-                if k * period < t - 1e-9:
-                    self._frame(current, sink, pending)
-                    pending = []
-                    k += 1
-                else:
-                    break
+            # Frames strictly before this sample's time show the pose before it: frame k is
+            # the newest sample with t <= k / fps.
+            while k * period < t - 1e-9 and not self._stop.is_set():
+                self._frame(current, sink, pending)
+                pending = []
+                k += 1
             current = sample
             pending.append(sample)
             if abs(k * period - t) <= 1e-9 or sample.t is None:

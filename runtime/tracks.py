@@ -1,8 +1,8 @@
 """Parameter tracks: read, write, resample and clamp articulation (and head-pose) animation.
 
 A track is a sequence of samples ``(t_i, alpha_i)``: times in seconds, strictly increasing and
-non-negative, and one value per articulation parameter in the package's SD units (DESIGN.md,
-"Tracks"), so one track plays on every package. Playback starts at t = 0; before the first
+non-negative, and one value per articulation parameter in the package's SD units
+(docs/ARCHITECTURE.md, "Conventions"), so one track plays on every package. Playback starts at t = 0; before the first
 sample and after the last one the nearest sample's value holds.
 
 Channels
@@ -66,9 +66,24 @@ from . import mpeg4, phonemes
 from .atomic import atomic_path
 from .camera import articulation_bounds, pose_matrix
 from .errors import InputError
+from .parameters import (
+    HEAD_CHANNELS,
+    HEAD_RANGES,
+    PARAMETER_NAMES,
+    ParameterWarning,
+    ignored_note,
+    known_names,
+    sort_names,
+)
 from .text import read_text
-from .parameters import HEAD_CHANNELS, PARAMETER_NAMES, ParameterWarning, ignored_note, known_names, sort_names
-from .timeline import RESAMPLE_METHODS, ClampWarning, Track, clamp, frame_times, resample
+from .timeline import (
+    RESAMPLE_METHODS,
+    ClampWarning,
+    Track,
+    clamp,
+    frame_times,
+    resample,
+)
 
 __all__ = [
     "HEAD_CHANNELS",
@@ -338,6 +353,9 @@ def read_json_track(path, *, parameters=None):
         if not _is_number(start) or not math.isfinite(start) or start < 0:
             raise TrackFormatError(path, f"expected a number >= 0, found {start!r}", column="start")
         times = start + np.arange(len(frames)) / float(fps)
+        # A start so large that frames round to one time (1e17 + 1/25) is no track either.
+        _check_times(path, times.tolist(), [None] * len(times), [f"frames[{i}] (start + i / fps)"
+                                                                 for i in range(len(times))])
     else:
         if "start" in doc:
             raise TrackFormatError(path, "'start' goes with 'fps', not with 'times'", column="start")
@@ -372,9 +390,6 @@ def map_to_package(track, package, *, strict=False, where=""):
         Any channels: articulation parameters, head-pose channels.
     package : ConformationPackage
         Its ``parameter_names`` and ``speaker`` are used.
-    max_frames : int, optional
-        Refuse phoneme timings that would make more frames (default
-        :data:`runtime.limits.MAX_FRAMES`).
     strict : bool
         False (default): a standard parameter the speaker lacks is left out, with one
         :class:`runtime.parameters.ParameterWarning` naming it. True: refused. A channel
@@ -409,12 +424,6 @@ def map_to_package(track, package, *, strict=False, where=""):
         if name in track.parameters:
             values[:, k] = track.column(name)
     return Track(track.times, values, columns)
-
-
-#: Bounds of the head-pose channels: any angle is one within a turn; a head moved more than a
-#: metre has left the picture (degrees, millimetres).
-HEAD_RANGES = {"head_pitch": (-180.0, 180.0), "head_yaw": (-180.0, 180.0), "head_roll": (-180.0, 180.0),
-               "head_x": (-1000.0, 1000.0), "head_y": (-1000.0, 1000.0), "head_z": (-1000.0, 1000.0)}
 
 
 def clamp_to_package(track, package, *, warn=True):

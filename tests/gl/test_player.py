@@ -77,6 +77,19 @@ def test_fast_mode_holds_the_pose_across_gaps(make_renderer, package):
     assert not np.array_equal(sink.images[5], sink.images[0])
 
 
+def test_fast_mode_shows_the_newest_sample_at_or_before_each_frame_time(make_renderer, package):
+    """Samples off the frame grid: frame k shows the newest sample with t <= k / fps."""
+    renderer = make_renderer(package, size=(32, 32))
+    times, poses = (0.0, 0.05, 0.10, 0.20), (0.0, 1.0, 2.0, 3.0)
+    lines = [json_line(t, jaw_open=a) for t, a in zip(times, poses)]
+    sink = ListSink()
+    StreamPlayer(renderer, parser(), fps=25, paced=False).run(lines, sink)
+    expected = [0.0, 0.0, 1.0, 2.0, 2.0, 3.0]           # frames at 0, 0.04, ..., 0.20 s
+    assert len(sink.images) == len(expected)
+    for image, jaw in zip(sink.images, expected):
+        np.testing.assert_array_equal(image, renderer.render(np.array([jaw, 0, 0, 0, 0, 0])))
+
+
 def test_malformed_line_warns_with_its_number_and_the_stream_goes_on(make_renderer, package):
     renderer = make_renderer(package, size=(32, 32))
     lines = [json_line(0.0), "{broken", json_line(0.04, lip_open=1), "", json_line(0.08, lip_open=2)]
