@@ -8,7 +8,7 @@ import numpy as np
 
 from runtime.package.records import MarkerModel, PackageFormatError
 
-__all__ = ["marker_arrays", "marker_manifest", "marker_model", "validate_marker_manifest",
+__all__ = ["finite_numbers", "marker_arrays", "marker_manifest", "marker_model", "validate_marker_manifest",
            "validate_marker_values"]
 
 _STEP_KEYS = {"name", "coords", "direction", "sd", "skew", "quadratic", "rotation_rad_per_sd"}
@@ -46,7 +46,8 @@ def marker_model(manifest, arrays):
                        steps=[dict(s) for s in entry["steps"]], skull={k: list(v) for k, v in entry["skull"].items()})
 
 
-def _numbers(values, n=None):
+def finite_numbers(values, n=None):
+    """Whether ``values`` is a list of (``n``) finite JSON numbers (no booleans)."""
     return (isinstance(values, list) and (n is None or len(values) == n)
             and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values))
 
@@ -77,7 +78,7 @@ def validate_marker_manifest(path, manifest, parameter_names):
             raise PackageFormatError(path, f"manifest.arrays.{name}", f"shape {shape} float64",
                                      f"shape {spec['shape']} {spec['dtype']}")
     skull = entry["skull"]
-    if not (isinstance(skull, dict) and all(_numbers(v, 3) for v in skull.values())):
+    if not (isinstance(skull, dict) and all(finite_numbers(v, 3) for v in skull.values())):
         raise PackageFormatError(path, f"{where}.skull", "an object label -> [x, y, z] finite numbers", repr(skull)[:80])
     steps = entry["steps"]
     names = [s.get("name") if isinstance(s, dict) else None for s in steps] if isinstance(steps, list) else None
@@ -93,17 +94,17 @@ def validate_marker_manifest(path, manifest, parameter_names):
         if not (isinstance(coords, list) and coords and all(isinstance(c, int) and not isinstance(c, bool)
                                                             and 0 <= c < 3 * n for c in coords)):
             raise PackageFormatError(path, f"{at}.coords", f"coordinate indices in [0, {3 * n})", repr(coords)[:80])
-        if not _numbers(step.get("direction"), len(coords)):
+        if not finite_numbers(step.get("direction"), len(coords)):
             raise PackageFormatError(path, f"{at}.direction", f"{len(coords)} finite numbers",
                                      repr(step.get("direction"))[:80])
         sd = step.get("sd")
-        if not _numbers([sd]) or not sd > 0:
+        if not finite_numbers([sd]) or not sd > 0:
             raise PackageFormatError(path, f"{at}.sd", "a finite number > 0", repr(sd))
         if ("quadratic" in step) != ("skew" in step):
             raise PackageFormatError(path, at, "skew and quadratic together", f"only {'skew' if 'skew' in step else 'quadratic'}")
-        if "quadratic" in step and not (_numbers([step["skew"]]) and _numbers(step["quadratic"], 3 * n)):
+        if "quadratic" in step and not (finite_numbers([step["skew"]]) and finite_numbers(step["quadratic"], 3 * n)):
             raise PackageFormatError(path, f"{at}.quadratic", f"a finite skew and {3 * n} finite numbers", "other values")
-        if "rotation_rad_per_sd" in step and not _numbers(step["rotation_rad_per_sd"], 3):
+        if "rotation_rad_per_sd" in step and not finite_numbers(step["rotation_rad_per_sd"], 3):
             raise PackageFormatError(path, f"{at}.rotation_rad_per_sd", "3 finite numbers",
                                      repr(step["rotation_rad_per_sd"])[:80])
 

@@ -25,7 +25,14 @@ import re
 
 import numpy as np
 
-from runtime.package.records import LinearMotion, Organ, PackageFormatError, RigidMotion, RigidStep
+from runtime.package.markers import finite_numbers
+from runtime.package.records import (
+    LinearMotion,
+    Organ,
+    PackageFormatError,
+    RigidMotion,
+    RigidStep,
+)
 
 __all__ = ["organ_arrays", "organ_manifest", "organs_of", "validate_organ_manifest", "validate_organ_values"]
 
@@ -111,11 +118,6 @@ def organs_of(manifest, arrays):
     return organs
 
 
-def _numbers(values, n=None):
-    return (isinstance(values, list) and (n is None or len(values) == n)
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values))
-
-
 def _declared(path, manifest, where, name, dtype, shape, used):
     """The declared array ``name`` of one organ field, checked against (dtype, shape)."""
     arrays = manifest["arrays"]
@@ -142,7 +144,7 @@ def _validate_rigid(path, where, motion, parameter_names):
     unknown = set(motion) - {"type", "pivot", "steps"}
     if unknown:
         raise PackageFormatError(path, where, "fields type, pivot, steps", f"also {sorted(unknown)}")
-    if not _numbers(motion["pivot"], 3):
+    if not finite_numbers(motion["pivot"], 3):
         raise PackageFormatError(path, f"{where}.pivot", "3 finite numbers (mm)", repr(motion["pivot"])[:80])
     steps = motion["steps"]
     if not isinstance(steps, list):
@@ -165,16 +167,16 @@ def _validate_rigid(path, where, motion, parameter_names):
                                      f"{name!r} after {parameter_names[last]!r}")
         last = order[name]
         axis = step.get("axis")
-        if not _numbers(axis, 3) or abs(math.sqrt(sum(a * a for a in axis)) - 1.0) > _UNIT_TOLERANCE:
+        if not finite_numbers(axis, 3) or abs(math.sqrt(sum(a * a for a in axis)) - 1.0) > _UNIT_TOLERANCE:
             raise PackageFormatError(path, f"{at}.axis", "a unit vector of 3 finite numbers", repr(axis)[:80])
-        if not _numbers([step.get("degrees_per_sd")]):
+        if not finite_numbers([step.get("degrees_per_sd")]):
             raise PackageFormatError(path, f"{at}.degrees_per_sd", "a finite number", repr(step.get("degrees_per_sd")))
-        if not _numbers(step.get("translation_mm_per_sd"), 3):
+        if not finite_numbers(step.get("translation_mm_per_sd"), 3):
             raise PackageFormatError(path, f"{at}.translation_mm_per_sd", "3 finite numbers (mm per SD)",
                                      repr(step.get("translation_mm_per_sd"))[:80])
         if "range" in step:
             bounds = step["range"]
-            if not _numbers(bounds, 2) or bounds[0] > bounds[1]:
+            if not finite_numbers(bounds, 2) or bounds[0] > bounds[1]:
                 raise PackageFormatError(path, f"{at}.range", "[min, max] finite numbers with min <= max",
                                          repr(bounds)[:80])
 
@@ -220,7 +222,7 @@ def validate_organ_manifest(path, manifest, parameter_names):
             _declared(path, manifest, f"{where}.texture", entry["texture"], ("uint8",), (None, None, (3, 4)), used)
         else:
             colour = entry["colour"]
-            if not _numbers(colour, 3) or not all(0.0 <= c <= 1.0 for c in colour):
+            if not finite_numbers(colour, 3) or not all(0.0 <= c <= 1.0 for c in colour):
                 raise PackageFormatError(path, f"{where}.colour", "3 numbers in [0, 1]", repr(colour)[:80])
         motion = entry["motion"]
         at = f"{where}.motion"

@@ -50,21 +50,9 @@ def load_package(path):
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such package file")
-    try:
-        zf = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, NotImplementedError, EOFError, ValueError) as error:
-        raise PackageFormatError(path, "archive", "a ZIP file (.cpkg)", f"not a ZIP archive ({error})") from None
-    with zf:
+    with _open_archive(path) as zf:
         names = zf.namelist()
-        for name in names:
-            _check_member_name(path, name)
-        if MANIFEST not in names:
-            raise PackageFormatError(path, MANIFEST, "a manifest.json member", "no such member")
-        try:
-            manifest = json.loads(_read_member(path, zf, MANIFEST, limit=64 * 2**20).decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as error:
-            raise PackageFormatError(path, MANIFEST, "a JSON document", f"invalid JSON ({error})") from None
-        validate_manifest(path, manifest)
+        manifest = _read_manifest(path, zf)
         arrays = {}
         for name, spec in manifest["arrays"].items():
             arrays[name] = _read_array(path, zf, name, spec, names)
@@ -99,15 +87,27 @@ def load_package(path):
 def read_manifest(path):
     """Only the validated manifest of a package (no arrays are read)."""
     path = Path(path)
+    with _open_archive(path) as zf:
+        return _read_manifest(path, zf)
+
+
+def _open_archive(path):
+    """The package's ZIP archive; anything that is not one is a :class:`PackageFormatError`."""
     try:
-        with zipfile.ZipFile(path) as zf:
-            for name in zf.namelist():
-                _check_member_name(path, name)
-            if MANIFEST not in zf.namelist():
-                raise PackageFormatError(path, MANIFEST, "a manifest.json member", "no such member")
-            manifest = json.loads(_read_member(path, zf, MANIFEST, limit=64 * 2**20).decode("utf-8"))
+        return zipfile.ZipFile(path)
     except (zipfile.BadZipFile, NotImplementedError, EOFError, ValueError) as error:
         raise PackageFormatError(path, "archive", "a ZIP file (.cpkg)", f"not a ZIP archive ({error})") from None
+
+
+def _read_manifest(path, zf):
+    """Check every member name, then read, parse and validate ``manifest.json``."""
+    names = zf.namelist()
+    for name in names:
+        _check_member_name(path, name)
+    if MANIFEST not in names:
+        raise PackageFormatError(path, MANIFEST, "a manifest.json member", "no such member")
+    try:
+        manifest = json.loads(_read_member(path, zf, MANIFEST, limit=64 * 2**20).decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise PackageFormatError(path, MANIFEST, "a JSON document", f"invalid JSON ({error})") from None
     validate_manifest(path, manifest)

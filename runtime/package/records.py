@@ -8,7 +8,7 @@ import numpy as np
 
 from runtime import model
 from runtime.errors import InputError
-from runtime.parameters import PARAMETER_NAMES, alpha_vector
+from runtime.parameters import PARAMETER_NAMES, alpha_vector  # noqa: F401 (PARAMETER_NAMES: runtime.package re-exports it)
 
 FORMAT_NAME = "talkinghead-conformation"
 FORMAT_VERSION = (1, 2)
