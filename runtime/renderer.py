@@ -29,24 +29,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime import model
 from runtime.camera import Camera, articulation_bounds, check_pose, preset_camera
-from runtime.gl.articulation import ArticulationPass, model_texture_data
-from runtime.gl.blending import (TEXTURE_BLENDING, PerFragmentBlending, PerTexelBlending, Untextured,
-                                 resolve_blending)
-from runtime.gl.glsl import shader_source
-from runtime.gl.inputs import check_colour, check_package
+from runtime.gl.articulation import ArticulationPass
+from runtime.gl.blending import (
+    TEXTURE_BLENDING,
+    PerFragmentBlending,
+    PerTexelBlending,
+    Untextured,
+    resolve_blending,
+)
+from runtime.gl.inputs import RendererError, check_colour, check_package
 from runtime.gl.objects import ContextScope
 from runtime.gl.organs import OrganSet
-from runtime.gl.surface import (AMBIENT, LIGHT_DIRECTION, SHININESS, SKIN_COLOUR, SPECULAR,
-                                Frame, HeadDrawable, View)
+from runtime.gl.surface import Frame, HeadDrawable, View
 from runtime.gl.targets import OffscreenTarget
 from runtime.parameters import alpha_vector
 from runtime.platforms import current_bindings, get_platform
 
-# Renderer, and the names this module had before the passes moved into runtime.gl.
-__all__ = ["AMBIENT", "LIGHT_DIRECTION", "SHININESS", "SKIN_COLOUR", "SPECULAR", "TEXTURE_BLENDING", "Renderer",
-           "model_texture_data", "shader_source"]
+__all__ = ["TEXTURE_BLENDING", "Renderer"]
 
 
 class Renderer:
@@ -110,14 +110,14 @@ class Renderer:
         check_package(package)
         width, height = (int(s) for s in size)
         if width <= 0 or height <= 0:
-            raise ValueError(f"size must be two positive integers (width, height), got {size!r}")
+            raise RendererError(f"size must be two positive integers (width, height), got {size!r}")
         if transparent and background is not None:
-            raise ValueError("background and transparent=True are exclusive")
-        rgba = (0.0, 0.0, 0.0, 0.0) if transparent else check_colour(background or (1.0, 1.0, 1.0), "background")
+            raise RendererError("background and transparent=True are exclusive")
+        rgba = (0.0, 0.0, 0.0, 0.0) if transparent else check_colour((1.0, 1.0, 1.0) if background is None else background, "background")
         self.size = (width, height)
         self.cull_back_faces = bool(cull_back_faces)
         if texture_blending not in TEXTURE_BLENDING:
-            raise ValueError(f"texture_blending must be one of {TEXTURE_BLENDING}, got {texture_blending!r}")
+            raise RendererError(f"texture_blending must be one of {TEXTURE_BLENDING}, got {texture_blending!r}")
         self.texture_blending = resolve_blending(texture_blending, package.textures, width * height)
         self.components = len(rgba)
         self.background = rgba if len(rgba) == 4 else rgba + (1.0,)
@@ -131,7 +131,7 @@ class Renderer:
         if isinstance(camera, str):
             camera = preset_camera(camera, bounds, aspect=width / height)
         elif not isinstance(camera, Camera):
-            raise ValueError(f"camera must be a preset name or a Camera, got {camera!r}")
+            raise RendererError(f"camera must be a preset name or a Camera, got {camera!r}")
         self.camera = camera
         self.bounds = bounds
 
@@ -167,7 +167,7 @@ class Renderer:
     def _check_samples(self, samples):
         samples = int(samples)
         if samples < 0 or samples > self.ctx.max_samples:
-            raise ValueError(f"samples must be in 0..{self.ctx.max_samples} on this driver, got {samples}")
+            raise RendererError(f"samples must be in 0..{self.ctx.max_samples} on this driver, got {samples}")
         return 0 if samples == 1 else samples
 
     def _make_head(self, package):
@@ -233,17 +233,10 @@ class Renderer:
         else:
             vector = np.asarray(alpha, dtype=np.float64)
             if vector.shape != (self.n_parameters,):
-                raise ValueError(f"alpha must have shape ({self.n_parameters},), got {vector.shape}")
+                raise RendererError(f"alpha must have shape ({self.n_parameters},), got {vector.shape}")
         if not np.all(np.isfinite(vector)):
-            raise ValueError(f"alpha contains NaN or inf: {vector}")
+            raise RendererError(f"alpha contains NaN or inf: {vector}")
         return vector
-
-    def texture_weights(self, alpha):
-        """The K texture weights the fragment shader uses at alpha (empty for K = 0)."""
-        vector = self.alpha_vector(alpha)
-        if self.n_textures == 0:
-            return np.zeros(0)
-        return model.texture_weights(self._texture_weight_matrix, vector, self.texture_mode)
 
     def _frame(self, alpha, head_pose):
         self._check_alive()

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.gl.glsl import program, write_uniform, set_uniform
+from runtime.gl.glsl import program, set_uniform, write_uniform
+from runtime.gl.inputs import RendererError
 from runtime.gl.objects import GLObjects
 from runtime.normals import n_normal_terms, normal_coefficients, quadratic_pairs
 
@@ -95,14 +96,14 @@ class ArticulationPass:
             raise RuntimeError("model data layout does not match shaders/articulation.glsl")
         max_attributes = int(ctx.info["GL_MAX_VERTEX_ATTRIBS"])
         if 1 + n_params > max_attributes:
-            raise ValueError(
+            raise RendererError(
                 f"package has {n_params} parameters: the articulation pass reads M and each A_k as a "
                 f"vertex attribute, at most GL_MAX_VERTEX_ATTRIBS = {max_attributes} on this driver"
             )
         rows = -(-n_vertices * n_terms // NORMAL_TEXTURE_WIDTH)
         max_size = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
         if rows > max_size:
-            raise ValueError(
+            raise RendererError(
                 f"package too large for this driver: {n_vertices} vertices need a "
                 f"{NORMAL_TEXTURE_WIDTH}x{rows} normal-coefficient texture, GL_MAX_TEXTURE_SIZE is {max_size}"
             )

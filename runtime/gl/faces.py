@@ -3,7 +3,7 @@
 Two cost-savers of the texture blend rest on one observation: where every layer of the
 texture stack holds the same texels as layer 0 (or only layer 0 is non-zero),
 ``sum_k w_k T_k`` equals ``(sum_k w_k) T_0`` (resp. ``w_0 T_0``), one texture sample instead of
-K. :func:`classify_faces` orders the triangles by that (per-fragment blending draws the groups
+K. :meth:`FaceClassifier.classify` orders the triangles by that (per-fragment blending draws the groups
 with different programs); :func:`blend_tiles` finds the albedo tiles that a change of weights
 can change (per-texel blending re-blends only those).
 """

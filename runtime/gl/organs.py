@@ -22,6 +22,7 @@ import numpy as np
 
 from runtime.gl.articulation import ArticulationPass
 from runtime.gl.glsl import set_uniform
+from runtime.gl.inputs import RendererError
 from runtime.gl.objects import GLObjects
 from runtime.gl.surface import set_raster_state, surface_content, surface_program
 from runtime.model import vertex_normals
@@ -46,33 +47,33 @@ def check_organ(organ, parameter_names):
     vertices = np.asarray(organ.vertices)
     faces = np.asarray(organ.faces)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
-        raise ValueError(f"{name}: vertices must be (V, 3) with V >= 3, got {vertices.shape}")
+        raise RendererError(f"{name}: vertices must be (V, 3) with V >= 3, got {vertices.shape}")
     if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0 or faces.dtype.kind not in "iu":
-        raise ValueError(f"{name}: faces must be (F, 3) integers with F > 0, got {faces.shape} {faces.dtype}")
+        raise RendererError(f"{name}: faces must be (F, 3) integers with F > 0, got {faces.shape} {faces.dtype}")
     if faces.min() < 0 or faces.max() >= len(vertices):
-        raise ValueError(f"{name}: faces index 0..{len(vertices) - 1}, found {faces.min()}..{faces.max()}")
+        raise RendererError(f"{name}: faces index 0..{len(vertices) - 1}, found {faces.min()}..{faces.max()}")
     if not np.all(np.isfinite(vertices)):
-        raise ValueError(f"{name}: vertices contain NaN or inf")
+        raise RendererError(f"{name}: vertices contain NaN or inf")
     motion = organ.motion
     if isinstance(motion, LinearMotion):
         basis = np.asarray(motion.basis)
         if basis.shape != (len(parameter_names), len(vertices), 3) or not np.all(np.isfinite(basis)):
-            raise ValueError(f"{name}: basis must be finite ({len(parameter_names)}, {len(vertices)}, 3), "
+            raise RendererError(f"{name}: basis must be finite ({len(parameter_names)}, {len(vertices)}, 3), "
                              f"got {basis.shape}")
     elif isinstance(motion, RigidMotion):
         step_indices(motion, parameter_names)
     else:
-        raise ValueError(f"{name}: motion must be RigidMotion or LinearMotion, got {type(motion).__name__}")
+        raise RendererError(f"{name}: motion must be RigidMotion or LinearMotion, got {type(motion).__name__}")
     if organ.texture is None:
         colour = np.asarray(organ.colour if organ.colour is not None else (), dtype=np.float64)
         if colour.shape != (3,) or not np.all((colour >= 0) & (colour <= 1)):
-            raise ValueError(f"{name}: colour must be 3 floats in [0, 1], got {organ.colour!r}")
+            raise RendererError(f"{name}: colour must be 3 floats in [0, 1], got {organ.colour!r}")
     else:
         texture, uv = np.asarray(organ.texture), np.asarray(organ.uv)
         if texture.ndim != 3 or texture.shape[2] not in (3, 4) or texture.dtype != np.uint8:
-            raise ValueError(f"{name}: texture must be (H, W, 3|4) uint8, got {texture.shape} {texture.dtype}")
+            raise RendererError(f"{name}: texture must be (H, W, 3|4) uint8, got {texture.shape} {texture.dtype}")
         if uv.shape != (len(vertices), 2):
-            raise ValueError(f"{name}: uv must be ({len(vertices)}, 2), got {uv.shape}")
+            raise RendererError(f"{name}: uv must be ({len(vertices)}, 2), got {uv.shape}")
 
 
 class OrganDrawable:
