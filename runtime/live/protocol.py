@@ -31,8 +31,6 @@ import json
 import math
 from dataclasses import asdict, dataclass
 
-import numpy as np
-
 from runtime.errors import InputError
 from runtime.player import LineParser
 
@@ -173,11 +171,6 @@ class FrameCodec:
             raise FrameError(f'expected a JSON object {{"t": seconds, "alpha": {{"name": value}}}}, found {text[:40]!r}')
         try:
             sample = self.parser.parse(number, text)
-        except RecursionError:
-            raise FrameError("invalid JSON (nested too deeply)") from None
-        except OverflowError:
-            # An integer written out in more digits than a float holds (1e999 as digits).
-            raise FrameError("expected finite numbers, found an integer too large for a float") from None
         except ValueError as error:
             raise FrameError(str(error)) from None
         t = sample.t if sample.t is not None else round(self.clock(), 6)

@@ -158,17 +158,24 @@ class LiveServer:
         """Bind and start serving (OSError if the port is taken); returns once listening."""
         if self._server is not None:
             return
-        if self._vmc_endpoint is not None:
-            from .vmc import VmcSender
-
-            self._vmc = VmcSender(*self._vmc_endpoint, self.codec.names)
-            await self._vmc.start()
         self._server = await serve(
             self._handler, self.host, self.requested_port, process_request=self._process_request,
             max_size=self.limits.hard_max_bytes, write_limit=self.limits.send_buffer_bytes,
             compression=None, close_timeout=CLOSE_TIMEOUT,
             server_header=f"talkinghead/{__version__}",
         )
+        if self._vmc_endpoint is not None:
+            from .vmc import VmcSender
+
+            # After the port is bound, so a taken port leaves no socket behind; a VMC address
+            # that cannot be used stops the server again.
+            self._vmc = VmcSender(*self._vmc_endpoint, self.codec.names)
+            try:
+                await self._vmc.start()
+            except BaseException:
+                self._vmc = None
+                await self.stop()
+                raise
 
     async def stop(self):
         """Close every connection (code 1001, going away) and stop listening; idempotent."""

@@ -70,6 +70,10 @@ class _Counter(asyncio.DatagramProtocol):
         self.errors += 1
 
 
+class VmcEndpointError(InputError):
+    """A VMC receiver address that cannot be used (unknown host, no socket)."""
+
+
 class VmcSender:
     """Sends each frame to one VMC receiver over UDP.
 
@@ -94,11 +98,20 @@ class VmcSender:
         return 0 if self._protocol is None else self._protocol.errors
 
     async def start(self):
-        """Open the UDP socket (resolves the host; OSError if it cannot be resolved)."""
+        """Open the UDP socket (resolves the host).
+
+        Raises
+        ------
+        VmcEndpointError
+            The receiver's host cannot be resolved or the socket cannot be opened.
+        """
         loop = asyncio.get_running_loop()
-        self._transport, self._protocol = await loop.create_datagram_endpoint(
-            _Counter, remote_addr=(self.host, self.port)
-        )
+        try:
+            self._transport, self._protocol = await loop.create_datagram_endpoint(
+                _Counter, remote_addr=(self.host, self.port)
+            )
+        except OSError as error:                 # socket.gaierror included
+            raise VmcEndpointError(f"--vmc {self.host}:{self.port}: cannot send there ({error})") from error
 
     def send(self, values):
         """Send one frame's values (length P, SD units); never waits."""
