@@ -177,19 +177,21 @@ def atomic_folder(path, *, marker):
         tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}."))
     except OSError as error:
         raise output_error(error, path) from error
+    old = None
     try:
         yield tmp
         os.chmod(tmp, 0o777 & ~_UMASK)
-        old = None
         if path.exists():
             old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}.old."))
             os.replace(path, old / path.name)
         os.replace(tmp, path)
+    except BaseException as error:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and not path.exists():
+            os.replace(old / path.name, path)        # the earlier output goes back in place
+        if isinstance(error, OSError) and _about(error, path, tmp):
+            raise output_error(error, path, tmp) from error
+        raise
+    finally:
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
-    except OSError as error:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise output_error(error, path) from error
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise

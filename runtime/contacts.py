@@ -16,7 +16,7 @@ module makes the contacts happen on that speaker's own geometry:
    pose that meets them, under the speaker's own distribution of articulations (unit variance
    per parameter).
 3. The correction is faded in and out with a window ``w(t) = exp(-d^2 / (2 sigma^2))``, d the
-   distance from t to the segment (1 inside it), ``sigma`` :data:`SIGMA` = 30 ms: smooth
+   distance from t to the segment (0 inside it), ``sigma`` :data:`SIGMA` = 30 ms: smooth
    (continuous slope) and nearly spent one frame (40 ms at 25 fps) outside the segment.
    ``alpha(t) += w(t) delta(t)``; contact segments are applied in time order.
 
@@ -28,8 +28,8 @@ viseme       conditions                                   meaning
 bilabial     y(2.2) - y(2.3) = 0, z(2.2) - z(2.3) = 0      inner lip midpoints meet, face to face
 labiodental  y(2.2) - y(2.3) = 2, z(2.2) - z(2.3) = 3      lower lip raised to 2 mm below the upper
                                                           lip's inner edge and 3 mm behind it: where
-                                                          the upper incisors' edges sit (the face
-                                                          has no teeth yet, so the lips say it)
+                                                          the upper incisors' edges sit (the
+                                                          condition holds with or without teeth)
 ===========  ===========================================  =========================================
 
 Without the feature points (or the parameters) a package keeps the plain blend.

@@ -1,8 +1,8 @@
 """The articulated face model in pure numpy: the reference for the GPU path.
 
 Every function here is the specification that the shaders in ``runtime/shaders`` are tested
-against (``tests/gl``). Conventions follow DESIGN.md: millimetres, float32 storage, alpha in
-units of the speaker's standard deviation.
+against (``tests/gl``). Conventions follow docs/ARCHITECTURE.md ("Conventions"): millimetres,
+float32 storage, alpha in units of the speaker's standard deviation.
 """
 
 from __future__ import annotations

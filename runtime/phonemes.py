@@ -29,16 +29,17 @@ Errors name the file and line. Only numpy and the standard library are used.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from .atomic import atomic_path
-from .contacts import apply_contacts, has_contacts  # noqa: F401 (apply_contacts re-exported for tools)
+from .contacts import apply_contacts, has_contacts
 from .errors import InputError
-from .text import read_text
-from .package import PARAMETER_NAMES
+from .parameters import PARAMETER_NAMES
 from .sentence import PHONEME_VISEME, VISEMES, Segment, coarticulate
+from .text import read_text
 from .timeline import Track, frame_times
 
 __all__ = [
@@ -116,7 +117,7 @@ _VOWELS = {"a": "open", "o": "rounded", "e": "mid", "i": "spread", "u": "round_c
            "ü": "round_close", "y": "spread"}
 _INITIAL_SHARE = 0.35
 _REST_GAP = 1e-6  # pauses shorter than this are not given a rest segment
-_LEAD_REST = 0.25  # seconds of neutral face before the first and after the last unit
+_LEAD_REST = 0.25  # seconds of neutral face after the last unit (a gap before the first is rest too)
 
 
 class PhonemeFormatError(InputError):
@@ -125,6 +126,10 @@ class PhonemeFormatError(InputError):
     def __init__(self, path, message, *, line=None):
         self.path, self.line = str(path), line
         super().__init__(f"{path}{'' if line is None else f', line {line}'}: {message}")
+
+
+class VisemeTableError(InputError):
+    """A package's viseme targets (``provenance.visemes``) that cannot be used."""
 
 
 def _syllable_visemes(unit):
@@ -326,11 +331,16 @@ def viseme_table(package=None):
     """
     table = {k: {"targets": dict(v["targets"]), "dominance": dict(v["dominance"])} for k, v in VISEME_TABLE.items()}
     overrides = (package.provenance or {}).get("visemes", {}) if package is not None else {}
+    where = f"package {getattr(package, 'speaker', '')!r}: provenance.visemes"
+    if not isinstance(overrides, dict):
+        raise VisemeTableError(f"{where}: expected an object viseme -> {{parameter: SD}}, found {type(overrides).__name__}")
     for key, targets in overrides.items():
         name = MPEG4_VISEMES[int(key)][1] if str(key).isdigit() and int(key) in MPEG4_VISEMES else key
         if name not in table:
-            raise ValueError(f"package {package.speaker!r}: provenance.visemes has unknown viseme {key!r}; "
-                             f"expected one of {', '.join(table)} or 0..14")
+            raise VisemeTableError(f"{where} has unknown viseme {key!r}; expected one of {', '.join(table)} or 0..14")
+        if not (isinstance(targets, dict) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                  and math.isfinite(v) for v in targets.values())):
+            raise VisemeTableError(f"{where}.{key}: expected an object parameter -> finite SD, found {targets!r:.60}")
         table[name]["targets"] = {str(k): float(v) for k, v in targets.items()}
     return table
 

@@ -1,8 +1,8 @@
 """A built-in spoken sentence as a parameter track, so the demo visibly speaks.
 
 A sentence is a list of phonemes (ARPAbet symbols) with durations. Each phoneme maps to a
-viseme: a target value per articulation parameter (SD units, signs as in DESIGN.md) and a
-dominance per parameter. The trajectory follows the coarticulation model of Cohen & Massaro
+viseme: a target value per articulation parameter (SD units, signs as in docs/ARCHITECTURE.md,
+"Conventions") and a dominance per parameter. The trajectory follows the coarticulation model of Cohen & Massaro
 (1993): each segment s pulls parameter k toward its target ``T[s, k]`` with a dominance
 
     D[s, k](t) = a[s, k] * exp(-theta[s, k] * d_s(t))
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .package import PARAMETER_NAMES
+from .parameters import PARAMETER_NAMES
 from .timeline import Track, frame_times
 
 __all__ = ["PHONEME_VISEME", "SENTENCES", "VISEMES", "Segment", "coarticulate", "sentence_segments",

@@ -1,6 +1,6 @@
 """3D-to-3D matching: deform a generic source mesh onto a target surface or point set.
 
-The method (DESIGN.md, "Method notes for the builder: Matching"; octree-spline matching in
+The method (docs/ARCHITECTURE.md, "Matching"; octree-spline matching in
 the spirit of Szeliski & Lavallée) composes a global linear map with a hierarchy of trilinear
 lattices::
 

@@ -7,7 +7,7 @@ lip blobs of the distance field, brows, eyes (white, iris, pupil, lash line), no
 Painting in 3D keeps the texture consistent with each seed's anatomy and hides the UV seam.
 The mouth-interior strip (``v < BODY_V0``) is a dark ramp with depth.
 
-Three key textures differ around the mouth only (the convex-mode keys of DESIGN.md):
+Three key textures differ around the mouth only (convex-mode texture keys, blended by weight):
 0 rounded-closed [u], 1 rounded-open [S], 2 spread-open [i].
 """
 

@@ -72,7 +72,7 @@ class DofSpec:
             raise ValueError(f"DOF {self.name!r}: groups: expected at least one group")
 
 
-#: The default recipe, in extraction order (DESIGN.md "Parameters"; the issue's signs).
+#: The default recipe, in extraction order, signs as in docs/ARCHITECTURE.md ("Conventions").
 #: jaw_open is the jaw *height* (y of the jaw and chin points) and jaw_advance their z: on all
 #: three coordinates the first PC of the chin mixes the two (a rotation about the condyle moves
 #: the chin down *and back*). lip_round is taken from the upper lip, which the jaw's advance
@@ -140,7 +140,7 @@ def _points_of(spec, groups, labels, mean, lip_y):
     return idx
 
 
-#: DOFs that are rotations (DESIGN.md: the jaw opens by rotating about the condyles).
+#: DOFs that are rotations (the jaw opens by rotating about the condyles).
 ROTATIONS = ("jaw_open",)
 
 
