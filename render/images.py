@@ -2,18 +2,22 @@
 
 Images are numpy arrays ``(H, W, C)`` with row 0 at the TOP of the picture (the file
 convention; an OpenGL framebuffer read back bottom-up must be flipped first) and C in
-{1, 3, 4} (a 2-D ``(H, W)`` array is one channel). uint8 values are 0..255, float values are
-linear 0..1 (EXR and float TIFF keep values outside that range). A fourth channel is alpha,
-written and read as given, never premultiplied or divided (PNG and TIFF store straight alpha;
-EXR by convention premultiplied: pass what the format expects).
+{1, 3, 4} (a 2-D ``(H, W)`` array is one channel). Integer images are display-encoded (sRGB,
+as PNG stores them and as the renderer makes them); float images are written as given (EXR and
+float TIFF keep values outside 0..1). A fourth channel is alpha.
+
+EXR holds linear light with premultiplied alpha by convention, so an integer image written to
+``.exr`` is decoded from sRGB to linear and its colour multiplied by alpha: a compositor shows
+it as a viewer shows the PNG. Everywhere else, and for float input, pixels go to the file as
+given (PNG and TIFF store straight alpha, never premultiplied or divided here).
 
 Pixel types written, when ``dtype`` is not given:
 
 =============  =====================  ===========================================
 input          .exr                   .png / .tif / others
 =============  =====================  ===========================================
-uint8          half                   uint8
-uint16         half                   uint16
+uint8          half (linear)          uint8
+uint16         half (linear)          uint16
 float16/32/64  half                   float for TIFF, uint8 otherwise (clamped)
 =============  =====================  ===========================================
 
@@ -108,6 +112,22 @@ def write_image(path, image, *, dtype=None):
         _encode(out, tmp, path, image, dtype)
 
 
+def srgb_to_linear(encoded):
+    """sRGB-encoded values in [0, 1] to linear light (IEC 61966-2-1's piecewise curve)."""
+    encoded = np.asarray(encoded, dtype=np.float32)
+    return np.where(encoded <= 0.04045, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _linear_premultiplied(image):
+    """(H, W, C) integer sRGB image -> float32 linear light, colour times alpha when C == 4."""
+    values = image.astype(np.float32) / np.float32(np.iinfo(image.dtype).max)
+    colour = 1 if image.shape[2] == 1 else 3
+    values[..., :colour] = srgb_to_linear(values[..., :colour])
+    if image.shape[2] == 4:
+        values[..., :3] *= values[..., 3:]
+    return values
+
+
 def _writer(path):
     out = oiio.ImageOutput.create(str(path))
     if out is None:
@@ -118,6 +138,12 @@ def _writer(path):
 def _encode(out, tmp, path, image, dtype):
     """Encode ``image`` into the temporary file ``tmp`` with the writer ``out``; check it is whole."""
     h, w, c = image.shape
+    if c == 4 and not out.supports("alpha"):
+        # The writer would drop alpha and keep the colour behind it (black where transparent).
+        raise ImageOutputError(f"{path}: {out.format_name()} has no alpha channel: expected an image without "
+                               "transparency, found RGBA (write .png, .exr or .tif to keep it)")
+    if out.format_name() == "openexr" and image.dtype.kind == "u":
+        image = _linear_premultiplied(image)
     spec = oiio.ImageSpec(w, h, c, _file_dtype(image, out.format_name(), dtype))
     # Pixels go to the file as given: without this OpenImageIO takes 4-channel data as
     # premultiplied and divides by alpha when writing PNG.
@@ -242,6 +268,10 @@ class ImageSequenceWriter:
             raise ImageOutputError(
                 f"{pattern}: an image sequence pattern must contain exactly one integer field like %05d"
             )
+        if not _FIELD.search(Path(pattern).name):
+            raise ImageOutputError(
+                f"{pattern}: the frame number field must be in the file name, found it in the folder"
+            )
         self.pattern = pattern
         self.dtype = dtype
         self.paths = []
@@ -291,15 +321,16 @@ class ImageSequenceWriter:
                           stacklevel=2)
 
     def _remove_stale(self):
-        written = {p.name for p in self.paths}
-        folder = Path(self.pattern).parent
-        head, _, tail = Path(self.pattern).name.partition(_FIELD.search(Path(self.pattern).name).group(0))
-        regex = re.compile(re.escape(head) + r"\d+" + re.escape(tail) + r"\Z")
-        stale = [p for p in folder.iterdir() if regex.match(p.name) and p.name not in written] \
-            if folder.is_dir() else []
-        for p in stale:
-            p.unlink()
-        return len(stale)
+        # An earlier, longer sequence left the frames that follow this one's last, numbered on
+        # without a gap and formatted by the same pattern. Only that run goes: any other file
+        # (another width, a number after a gap, a name the pattern does not make) is the user's.
+        removed = 0
+        number = self._next
+        while Path(self.pattern % number).is_file():
+            Path(self.pattern % number).unlink()
+            removed += 1
+            number += 1
+        return removed
 
     def abort(self):
         """Remove the temporary frames; what was there before stays as it was."""

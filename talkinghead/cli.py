@@ -117,20 +117,29 @@ def main(argv=None):
 
 
 def _refuse_output_over_input(args):
-    """An output (``-o``) that is one of the command's input files would destroy it: refuse."""
+    """An output (``-o``) that is one of the command's input files would destroy it: refuse.
+
+    A command with more outputs names them in ``side_outputs`` (its parser's defaults): those
+    are not inputs, but two outputs naming one file are refused too.
+    """
     output = getattr(args, "output", None)
     if not isinstance(output, (str, os.PathLike)) or str(output) == "-" or "%" in str(output):
         return
     output = Path(output)
+    side_outputs = getattr(args, "side_outputs", ())
     for name, value in vars(args).items():
-        if name == "output":
+        if name in ("output", "side_outputs"):
             continue
         for item in value if isinstance(value, (list, tuple)) else (value,):
             if isinstance(item, str) and item and Path(item).is_file():
                 item = Path(item)                # an input given as text (some commands take str)
-            if isinstance(item, Path) and _same_file(item, output):
-                raise commands.UserError(f"{output}: the output is also an input ({name.upper()}); writing it "
-                                         "would destroy that input: choose another output name")
+            if not (isinstance(item, Path) and _same_file(item, output)):
+                continue
+            if name in side_outputs:
+                raise commands.UserError(f"{output}: -o and --{name.replace('_', '-')} name the same file: "
+                                         "give each output its own name")
+            raise commands.UserError(f"{output}: the output is also an input ({name.upper()}); writing it "
+                                     "would destroy that input: choose another output name")
 
 
 def _same_file(a, b):

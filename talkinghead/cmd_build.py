@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from . import options
 from .errors import UserError
 
 __all__ = ["register_build", "register_track", "run_build", "run_track", "write_phantom_session"]
@@ -31,7 +32,7 @@ def register_build(subparsers, formatter):
         formatter_class=formatter,
     )
     parser.add_argument("session", type=Path, help="session folder")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="package to write (.cpkg)")
+    parser.add_argument("-o", "--output", type=options.package_output, required=True, help="package to write (.cpkg)")
     parser.add_argument("--generic", type=Path, help="generic mesh (.npz, .glb, .obj, .ply ...)")
     parser.add_argument("--landmarks", type=Path, help="landmark JSON of the generic mesh")
     parser.add_argument("--texture", type=Path, help="colour image for the generic mesh's UVs (if not embedded)")

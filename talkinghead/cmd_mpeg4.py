@@ -11,7 +11,7 @@ from pathlib import Path
 
 from runtime.errors import InputError
 
-from .options import add_max_frames
+from .options import add_max_frames, frame_rate
 
 
 class ConvertError(InputError):
@@ -71,6 +71,11 @@ def read_play_input(path, *, package, fps=25.0, phonemes=False, audio=None, stri
     duration : float or None
         Seconds of video; None for the track's own duration.
     """
+    from runtime.tracks import PHONEME_SUFFIXES
+
+    if phonemes and Path(path).suffix.lower() not in PHONEME_SUFFIXES:
+        raise ConvertError(f"{path}: --phonemes: expected a phoneme timing file ({', '.join(PHONEME_SUFFIXES)}), "
+                           f"found {Path(path).suffix or 'no suffix'!r}")
     track = read_any_track(path, package=package, fps=fps, strict=strict, max_frames=max_frames)
     if not phonemes or audio is None:
         return track, None
@@ -91,7 +96,7 @@ def register_convert(subparsers, formatter):
     parser.add_argument("input", type=Path, help="track, .fap stream or phoneme file")
     parser.add_argument("output", type=Path, help="track (.csv, .json) or .fap stream")
     parser.add_argument("--package", type=Path, help="conformation package (.cpkg); needed for .fap")
-    parser.add_argument("--fps", type=float, default=25.0, help="frame rate of a .fap output or a phoneme track")
+    parser.add_argument("--fps", type=frame_rate, default=25.0, help="frame rate of a .fap output or a phoneme track")
     parser.add_argument(
         "--fap-form", choices=("mpeg4", "greta"), default="mpeg4",
         help=".fap output: 68-flag masks (mpeg4, as Xface reads them) or Greta's 69-flag masks",
@@ -110,8 +115,6 @@ def run_convert(args):
         write_track,
     )
 
-    if not args.fps > 0:
-        raise ConvertError(f"--fps: expected a positive number, found {args.fps}")
     package = load_package(args.package) if args.package else None
     track = read_any_track(args.input, package=package, fps=args.fps, strict=args.strict, max_frames=args.max_frames)
     suffix = args.output.suffix.lower()

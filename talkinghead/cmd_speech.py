@@ -10,6 +10,8 @@ everything it depends on has worked: an error leaves no file behind.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import tempfile
 import time
 import warnings
@@ -18,7 +20,6 @@ from pathlib import Path
 from runtime.errors import InputError
 
 from . import options, playback
-from .options import positive_number
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
 TRACK_SUFFIXES = (".csv", ".json")
@@ -37,6 +38,10 @@ def _check_suffix(path, allowed, what):
         raise SpeechCommandError(f"{path}: expected {what} ({', '.join(allowed)}), found {path.suffix or 'no suffix'!r}")
     if not path.parent.is_dir():
         raise SpeechCommandError(f"{path}: the folder {path.parent} does not exist")
+    if path.is_dir():
+        raise SpeechCommandError(f"{path}: expected a file name, found a folder")
+    if not os.access(path.parent, os.W_OK):
+        raise SpeechCommandError(f"{path}: the folder {path.parent} is not writable")
 
 
 def _package(path, *, quiet):
@@ -89,24 +94,65 @@ def _bar(quiet, total, desc, unit):
     return bar, update
 
 
-def phones_track(phones, package, track_package, fps):
+def phones_track(phones, package, track_package, fps, *, max_frames=None):
     """The coarticulated track of timed phones in ``package``'s parameters (contacts from ``track_package``)."""
     from runtime.phonemes import phone_segments, segments_track
 
     segments = phone_segments(phones)
-    return segments_track(segments, fps=fps, package=track_package, names=package.parameter_names)
+    return segments_track(segments, fps=fps, package=track_package, names=package.parameter_names,
+                          max_frames=max_frames)
 
 
-def _write_outputs(args, phones, track, package, *, audio, duration, where):
-    """The video or track named by -o, then --timings and --track; returns what was written."""
+@contextlib.contextmanager
+def _outputs_together():
+    """Write side outputs to temporaries and rename them into place only if the block succeeds.
+
+    Yields ``stage(path, write)``: ``write(tmp)`` writes the output to a temporary beside
+    ``path`` (same suffix, so writers that choose the format by suffix see the right one).
+    An error anywhere in the block removes every temporary: either all outputs appear or none.
+    """
+    from runtime import atomic
+
+    staged = []
+
+    def stage(path, write):
+        tmp = atomic.reserve(path)
+        staged.append((tmp, path))
+        try:
+            write(tmp)
+        except OSError as error:
+            raise atomic.output_error(error, path, tmp) from error
+
+    try:
+        yield stage
+    except BaseException:
+        for tmp, _ in staged:
+            atomic.discard(tmp)
+        raise
+    for tmp, path in staged:
+        atomic.commit(tmp, path)
+
+
+def _write_outputs(args, phones, track, package, *, audio, duration, where, stage):
+    """--track and --timings staged by ``stage``, then the video or track named by -o.
+
+    Returns what was written, one line per file.
+    """
     from runtime.phonemes import write_phonemes
     from runtime.tracks import write_track
 
     written = []
+    if getattr(args, "track", None) is not None:
+        stage(args.track, lambda tmp: write_track(track, tmp))
+        written.append(f"{args.track}: {track.n_samples} samples")
+    if args.timings is not None:
+        stage(args.timings, lambda tmp: write_phonemes(phones, tmp))
+        silences = sum(1 for p in phones if p.phone == "sil")
+        written.append(f"{args.timings}: {len(phones)} timed phones ({silences} of them silences)")
     suffix = args.output.suffix.lower()
     if suffix in VIDEO_SUFFIXES:
         result = playback.play(package, track, args.output, fps=args.fps, view=options.view_of(args), audio=audio,
-                               duration=duration, quiet=args.quiet)
+                               duration=duration, quiet=args.quiet, max_frames=args.max_frames)
         written.append(f"{args.output}: {result.frames} frames, {result.duration:.2f} s with {where} as audio")
     elif suffix in TRACK_SUFFIXES:
         write_track(track, args.output)
@@ -116,15 +162,9 @@ def _write_outputs(args, phones, track, package, *, audio, duration, where):
 
         from .cmd_mpeg4 import mpeg4_package
 
-        stream = track_to_faps(track, mpeg4_package(package), fps=args.fps)
+        stream = track_to_faps(track, mpeg4_package(package), fps=args.fps, max_frames=args.max_frames)
         write_fap(stream, args.output)
         written.append(f"{args.output}: {stream.n_frames} FAP frames at {stream.fps:g} fps")
-    if getattr(args, "track", None) is not None:
-        write_track(track, args.track)
-        written.append(f"{args.track}: {track.n_samples} samples")
-    if args.timings is not None:
-        write_phonemes(phones, args.timings)
-        written.append(f"{args.timings}: {len(phones)} phones")
     return written
 
 
@@ -133,7 +173,8 @@ def _add_common(parser, *, outputs):
     parser.add_argument("-o", "--output", type=Path, required=True, help=outputs)
     parser.add_argument("--timings", type=Path, metavar="OUT.tsv",
                         help="also write the phone timings: 'start end phoneme' per line (seconds, ARPAbet, sil)")
-    parser.add_argument("--fps", type=positive_number, default=25.0, help="frames per second of the track/video")
+    parser.add_argument("--fps", type=options.frame_rate, default=25.0, help="frames per second of the track/video")
+    options.add_max_frames(parser)
     options.add_view_options(parser)
     options.add_quiet(parser)
 
@@ -157,7 +198,7 @@ def register_say(subparsers, formatter):
     parser.add_argument("--track", type=Path, metavar="OUT.csv", help="also write the track (.csv or .json)")
     parser.add_argument("--speech", type=Path, metavar="OUT.wav", help="also write the synthesised speech (.wav)")
     _add_common(parser, outputs="output video (.mp4)")
-    parser.set_defaults(run=run_say)
+    parser.set_defaults(run=run_say, side_outputs=("timings", "track", "speech"))
 
 
 def run_say(args):
@@ -173,15 +214,16 @@ def run_say(args):
     with bar:
         synthesis = synthesise(args.text, voice=args.voice, rate=args.rate, progress=update)
     package, track_package = _package(args.package, quiet=args.quiet)
-    track = phones_track(synthesis.phones, package, track_package, args.fps)
-    with tempfile.TemporaryDirectory(prefix="talkinghead-say-") as tmp:
+    track = phones_track(synthesis.phones, package, track_package, args.fps, max_frames=args.max_frames)
+    with tempfile.TemporaryDirectory(prefix="talkinghead-say-") as tmp, _outputs_together() as stage:
         wav = Path(tmp) / "speech.wav"
         write_wav(wav, synthesis.samples, synthesis.sample_rate)
-        written = _write_outputs(args, synthesis.phones, track, package, audio=wav, duration=synthesis.duration,
-                                 where="the speech")
+        written = []
         if args.speech is not None:
-            write_wav(args.speech, synthesis.samples, synthesis.sample_rate)
+            stage(args.speech, lambda out: write_wav(out, synthesis.samples, synthesis.sample_rate))
             written.append(f"{args.speech}: {synthesis.duration:.2f} s of speech at {synthesis.sample_rate} Hz")
+        written += _write_outputs(args, synthesis.phones, track, package, audio=wav, duration=synthesis.duration,
+                                  where="the speech", stage=stage)
     if not args.quiet:
         spoken = sum(1 for p in synthesis.phones if p.phone != "sil")
         print(f"said {spoken} phones in {synthesis.duration:.2f} s (eSpeak NG {args.voice}, {args.rate} wpm; "
@@ -210,7 +252,7 @@ def register_lipsync(subparsers, formatter):
     source.add_argument("--text", help="the transcript")
     source.add_argument("--transcript", type=Path, metavar="FILE", help="the transcript, from a UTF-8 text file")
     _add_common(parser, outputs="track (.csv, .json), FAP stream (.fap) or video (.mp4)")
-    parser.set_defaults(run=run_lipsync)
+    parser.set_defaults(run=run_lipsync, side_outputs=("timings",))
 
 
 def _transcript(args):
@@ -243,9 +285,10 @@ def run_lipsync(args):
                           "less accurate than aligning a transcript")
             phones = aligner.recognise(audio, progress=update)
     package, track_package = _package(args.package, quiet=args.quiet)
-    track = phones_track(phones, package, track_package, args.fps)
-    written = _write_outputs(args, phones, track, package, audio=args.speech, duration=audio.duration,
-                             where=str(args.speech))
+    track = phones_track(phones, package, track_package, args.fps, max_frames=args.max_frames)
+    with _outputs_together() as stage:
+        written = _write_outputs(args, phones, track, package, audio=args.speech, duration=audio.duration,
+                                 where=str(args.speech), stage=stage)
     if not args.quiet:
         spoken = sum(1 for p in phones if p.phone != "sil")
         how = "aligned" if text is not None else "recognised"

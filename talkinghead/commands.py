@@ -71,7 +71,7 @@ def register_demo(subparsers, formatter):
     )
     parser.add_argument("-o", "--output", type=Path, default=Path("demo.mp4"), help="output video (.mp4)")
     parser.add_argument("--seed", type=options.seed, default=0, help="phantom anatomy seed")
-    parser.add_argument("--fps", type=options.positive_number, default=25.0, help="frames per second")
+    parser.add_argument("--fps", type=options.frame_rate, default=25.0, help="frames per second")
     options.add_view_options(parser)
     options.add_quiet(parser)
     parser.set_defaults(run=run_demo)
@@ -112,7 +112,7 @@ def register_play(subparsers, formatter):
     )
     parser.add_argument("-o", "--output", type=Path, required=True, help="output .mp4 or image pattern")
     parser.add_argument("--audio", type=Path, help="audio to mux (WAV or anything FFmpeg decodes); cut or padded to the video")
-    parser.add_argument("--fps", type=options.positive_number, default=25.0, help="output frame rate")
+    parser.add_argument("--fps", type=options.frame_rate, default=25.0, help="output frame rate")
     parser.add_argument(
         "--interpolation", choices=("linear", "cubic"), default="cubic",
         help="resampling to the frame rate; cubic is monotone (never overshoots)",
@@ -166,7 +166,7 @@ def register_stream(subparsers, formatter):
     )
     parser.add_argument("package", type=Path, help="conformation package (.cpkg)")
     parser.add_argument("-o", "--output", required=True, help="output .mp4, image pattern, or - for raw RGB on stdout")
-    parser.add_argument("--fps", type=options.positive_number, default=25.0, help="output frame rate")
+    parser.add_argument("--fps", type=options.frame_rate, default=25.0, help="output frame rate")
     parser.add_argument(
         "--as-fast-as-possible", action="store_true",
         help="do not pace to the wall clock: frame k shows the pose at stream time k/fps",
@@ -261,7 +261,8 @@ def run_render(args):
     alpha = _clamp_to_ranges(package, alpha)
     pose = None
     if head:
-        pose = pose_matrix(*alpha_vector(head, HEAD_CHANNELS, where="--param"), centre=head_pose_centre(package))
+        pose = pose_matrix(*_clamp_head(alpha_vector(head, HEAD_CHANNELS, where="--param")),
+                           centre=head_pose_centre(package))
     playback.render_still(package, alpha, args.output, view=options.view_of(args), head_pose=pose)
     if not args.quiet:
         print(f"wrote {args.output}: {args.size[0]}x{args.size[1]}, {args.camera} camera")
@@ -277,6 +278,19 @@ def _clamp_to_ranges(package, alpha):
     moved = [f"{p.name}={a:g} to {c:g}" for p, a, c in zip(package.parameters, alpha, clamped) if a != c]
     if moved:
         warnings.warn(f"clamped to the package's parameter range: {', '.join(moved)}", stacklevel=2)
+    return clamped
+
+
+def _clamp_head(pose):
+    """(6,) head-pose values clamped to :data:`runtime.parameters.HEAD_RANGES`, with one warning."""
+    import warnings
+
+    from runtime.parameters import HEAD_CHANNELS, HEAD_RANGES
+
+    clamped = [min(max(value, HEAD_RANGES[name][0]), HEAD_RANGES[name][1]) for name, value in zip(HEAD_CHANNELS, pose)]
+    moved = [f"{name}={a:g} to {c:g}" for name, a, c in zip(HEAD_CHANNELS, pose, clamped) if a != c]
+    if moved:
+        warnings.warn(f"clamped to the head-pose range: {', '.join(moved)}", stacklevel=2)
     return clamped
 
 
@@ -314,7 +328,7 @@ def register_phantom(subparsers, formatter):
     parser.add_argument("--seed", type=options.seed, default=0, help="anatomy seed")
     parser.add_argument("--texture-size", type=int, default=512, help="texture width and height in texels")
     target = parser.add_mutually_exclusive_group(required=True)
-    target.add_argument("-o", "--output", type=Path, help="package to write (.cpkg)")
+    target.add_argument("-o", "--output", type=options.package_output, help="package to write (.cpkg)")
     target.add_argument(
         "--session", type=Path, metavar="DIR",
         help="write a phantom motion-capture session (C3D, session.toml, ground-truth alpha) instead",
@@ -358,6 +372,15 @@ def register_match(subparsers, formatter):
 # diff
 
 
+def _usage_errors_exit(parser, status):
+    """Make ``parser``'s usage errors exit with ``status`` instead of argparse's 2."""
+    def error(message):
+        parser.print_usage(sys.stderr)
+        parser.exit(status, f"{parser.prog}: error: {message}\n")
+
+    parser.error = error
+
+
 def register_diff(subparsers, formatter):
     from render.compare import DEFAULT_THRESHOLDS as t
 
@@ -370,14 +393,15 @@ def register_diff(subparsers, formatter):
     )
     parser.add_argument("a", type=Path, help="image A (e.g. the golden image)")
     parser.add_argument("b", type=Path, help="image B (e.g. the new render)")
-    parser.add_argument("--fail", type=float, default=t.fail, help="per-pixel failure threshold")
-    parser.add_argument("--failpercent", type=float, default=t.failpercent, help="%% of pixels allowed over --fail")
-    parser.add_argument("--hardfail", type=float, default=t.hardfail, help="any pixel over this fails")
-    parser.add_argument("--warn", type=float, default=t.warn, help="per-pixel warning threshold")
-    parser.add_argument("--warnpercent", type=float, default=t.warnpercent, help="%% of pixels allowed over --warn")
+    parser.add_argument("--fail", type=options.non_negative_number, default=t.fail, help="per-pixel failure threshold")
+    parser.add_argument("--failpercent", type=options.non_negative_number, default=t.failpercent, help="%% of pixels allowed over --fail")
+    parser.add_argument("--hardfail", type=options.non_negative_number, default=t.hardfail, help="any pixel over this fails")
+    parser.add_argument("--warn", type=options.non_negative_number, default=t.warn, help="per-pixel warning threshold")
+    parser.add_argument("--warnpercent", type=options.non_negative_number, default=t.warnpercent, help="%% of pixels allowed over --warn")
     parser.add_argument("-o", "--output", type=Path, help="write a diff image here when the images differ")
     # A file that cannot be read or written is idiff's "file error", not a verdict.
     parser.set_defaults(run=run_diff, user_error_status=4)
+    _usage_errors_exit(parser, 4)        # 2 is the FAIL verdict: a mistyped command must not read as one
 
 
 def run_diff(args):

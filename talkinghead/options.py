@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["add_max_frames", "add_quiet", "add_view_options", "colour", "image_size", "positive_number", "seed",
-           "view_of", "whole_number"]
+__all__ = ["add_max_frames", "add_quiet", "add_view_options", "colour", "frame_rate", "image_size",
+           "non_negative_number", "package_output", "positive_number", "seed", "view_of", "whole_number"]
 
 
 def _integer(text, at_least, what):
@@ -46,6 +46,46 @@ def positive_number(text):
 
 
 positive_number.show = lambda value: f"{value:g}"
+
+#: The slowest frame rate a command takes: one frame per 100 s. Video containers store the rate
+#: as a fraction with a bounded denominator, and a slower "animation" is a still.
+MIN_FRAME_RATE = 0.01
+
+
+def frame_rate(text):
+    """Frames per second: a finite number >= :data:`MIN_FRAME_RATE` (the frame-count limit
+    bounds it from above, with the duration)."""
+    value = positive_number(text)
+    if value < MIN_FRAME_RATE:
+        raise argparse.ArgumentTypeError(f"expected a frame rate of at least {MIN_FRAME_RATE:g} fps, found {text!r}")
+    return value
+
+
+frame_rate.show = positive_number.show
+
+
+def non_negative_number(text):
+    """A finite number >= 0 (a threshold, say)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, found {text!r}") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, found {text!r}")
+    return value
+
+
+non_negative_number.show = positive_number.show
+
+
+def package_output(text):
+    """A package file to write: a path ending in ``.cpkg`` (a typo must not overwrite a track)."""
+    from pathlib import Path
+
+    path = Path(text)
+    if path.suffix.lower() != ".cpkg":
+        raise argparse.ArgumentTypeError(f"expected a package name ending in .cpkg, found {text!r}")
+    return path
 
 
 def image_size(text):

@@ -22,6 +22,7 @@ units, which are recorded) and NaN at the gaps.
 from __future__ import annotations
 
 import csv
+import io
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,7 @@ import numpy as np
 
 from runtime.atomic import atomic_path
 from runtime.errors import InputError
+from runtime.text import read_text
 
 __all__ = [
     "UNIT_SCALES",
@@ -169,8 +171,8 @@ def read_trc(path):
 def read_csv(path, *, units="mm"):
     """Read the CSV layout ``time,<label>.x,<label>.y,<label>.z,...``."""
     path = Path(path)
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = list(csv.reader(f))
+    text = read_text(path, lambda where, message: MocapFormatError(f"{where}: {message}"), newline="")
+    rows = list(csv.reader(io.StringIO(text, newline="")))
     if not rows or rows[0][:1] != ["time"]:
         raise MocapFormatError(f"{path}: line 1: expected a header starting with 'time', "
                                f"found {rows[0][:3] if rows else 'an empty file'}")

@@ -57,6 +57,7 @@ import tomllib
 from conformation.speaker.articulation import DEFAULT_RECIPE, DofSpec
 from conformation.speaker.mocap import Mocap, read_mocap
 from runtime.errors import InputError
+from runtime.text import read_text
 
 __all__ = [
     "MOCAP_SUFFIXES",
@@ -412,7 +413,7 @@ def session_from_mocap(mocap: Mocap, *, root, speaker, groups, skull, neutral, l
 def _read_json(path):
     """A JSON file's document; invalid JSON is a SessionError naming the file."""
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
+        return json.loads(read_text(path, lambda where, message: SessionError(f"{where}: {message}")))
     except json.JSONDecodeError as exc:
         raise SessionError(f"{path}: not valid JSON ({exc})") from None
 
@@ -517,7 +518,7 @@ def load_session(path, *, generic=None, landmarks=None, max_gap=None):
     toml_path = root / "session.toml"
     if toml_path.is_file():
         try:
-            doc = tomllib.loads(toml_path.read_text(encoding="utf-8"))
+            doc = tomllib.loads(read_text(toml_path, lambda where, message: SessionError(f"{where}: {message}")))
         except tomllib.TOMLDecodeError as exc:
             raise SessionError(f"{toml_path}: not valid TOML ({exc})") from None
         mocap_doc = doc.get("mocap")

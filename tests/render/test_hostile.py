@@ -232,6 +232,14 @@ def test_max_frames_raises_the_limit(speaker, tmp_path, capsys):
     (["diff", "{tmp}/a.png", "{tmp}/b.png", "-o", "{tmp}/d.xyz"], "no image writer for extension '.xyz'"),
     (["phantom", "--seed", "-1", "-o", "{tmp}/p.cpkg"], None),
     (["phantom", "--session", "{track}"], "expected a folder to write"),
+    (["convert", "{track}", "{tmp}/o.fap", "--package", "{pkg}", "--fps", "inf"], None),
+    (["play", "{pkg}", "{track}", "-o", "{tmp}/o.mp4", "--fps", "1e-9"], None),
+    (["play", "{pkg}", "--phonemes", "{track}", "-o", "{tmp}/o.mp4"], "expected a phoneme timing file"),
+    (["phantom", "-o", "{tmp}/t.csv"], None),
+    (["render", "{pkg}", "-o", "{tmp}/x.jpg", "--background", "transparent"], "has no alpha channel"),
+    (["track", "{pkg}", "{tmp}/latin.csv", "-o", "{tmp}/t.csv"], "expected UTF-8 text, found byte 0xe9"),
+    (["diff", "{tmp}/a.png", "{tmp}/b.png", "--hardfail", "nan"], None),
+    (["diff", "{tmp}/a.png"], None),
 ])
 def test_bad_input_is_one_line(speaker, tmp_path, capsys, argv, expected):
     from render.images import write_image
@@ -239,6 +247,8 @@ def test_bad_input_is_one_line(speaker, tmp_path, capsys, argv, expected):
     write_image(tmp_path / "a.png", np.zeros((8, 8, 3), np.uint8))
     write_image(tmp_path / "b.png", np.full((8, 8, 3), 200, np.uint8))
     (tmp_path / "m.c3d").write_bytes(b"")
+    (tmp_path / "latin.csv").write_bytes(b"time,p.x,p.y,p.z\n0,\xe9,1,2\n")
+    before = set(tmp_path.iterdir())
     argv = [a.replace("{pkg}", str(speaker[0])).replace("{track}", str(speaker[1])).replace("{tmp}", str(tmp_path))
             for a in argv]
     try:
@@ -250,8 +260,9 @@ def test_bad_input_is_one_line(speaker, tmp_path, capsys, argv, expected):
         line = one_line_error(err)
         if expected:
             assert expected in line
-    assert status in (2, 4)
-    assert not list(tmp_path.glob("x*.png")) and not (tmp_path / "o.mp4").exists()
+    # diff keeps idiff's codes: 2 is its FAIL verdict, so its usage errors are file errors (4).
+    assert status == (4 if argv[0] == "diff" else 2)
+    assert set(tmp_path.iterdir()) == before
 
 
 def test_a_generic_that_is_an_image(tmp_path, capsys):
@@ -300,6 +311,9 @@ def test_huge_values_are_clamped_with_a_word(speaker, tmp_path, capsys):
     status, err = run(["render", speaker[0], "--param", "jaw_open=1e300", "-o", tmp_path / "r.png", "--size",
                        "32x32"], capsys)
     assert status == 0 and "clamped to the package's parameter range: jaw_open=1e+300 to 3" in err
+    status, err = run(["render", speaker[0], "--param", "head_x=1e300", "-o", tmp_path / "h.png", "--size",
+                       "32x32"], capsys)
+    assert status == 0 and "clamped to the head-pose range: head_x=1e+300 to 1000" in err and "overflow" not in err
     huge = tmp_path / "huge.csv"
     huge.write_text("time,jaw_open\n0,0\n0.5,1e300\n1,0\n")
     status, err = run(["export", speaker[0], "-o", tmp_path / "h.glb", "--track", huge], capsys)
@@ -356,6 +370,29 @@ def test_a_shorter_sequence_replaces_a_longer_one_whole(speaker, tmp_path, capsy
     status, err = run(["play", speaker[0], short, "-o", pattern, "--size", "16x16", "-q"], capsys)
     assert status == 0 and "removed 5 frames left by an earlier, longer sequence" in err
     assert sorted(p.name for p in pattern.parent.iterdir()) == [f"f_{k:03d}.png" for k in range(6)]
+
+
+def test_a_sequence_leaves_the_users_other_files_alone(speaker, tmp_path, capsys):
+    folder = tmp_path / "seq"
+    folder.mkdir()
+    theirs = ["2024.png", "7.png", "f_7.png", "f_0001.png", "f_012.png", "f_003.jpg"]
+    for name in theirs:
+        (folder / name).write_bytes(b"not ours")
+    (folder / "f_006.png").write_bytes(b"an earlier frame")      # right after the last one written
+    short = tmp_path / "short.csv"
+    short.write_text("time,jaw_open\n0,0\n0.2,1\n")
+    status, err = run(["play", speaker[0], short, "-o", folder / "f_%03d.png", "--size", "16x16", "-q"], capsys)
+    assert status == 0 and "removed 1 frames" in err
+    assert sorted(p.name for p in folder.iterdir()) == sorted(theirs + [f"f_{k:03d}.png" for k in range(6)])
+    assert all((folder / name).read_bytes() == b"not ours" for name in theirs)
+
+
+def test_a_frame_field_in_the_folder_name_is_refused(speaker, tmp_path, capsys):
+    short = tmp_path / "short.csv"
+    short.write_text("time,jaw_open\n0,0\n0.2,1\n")
+    status, err = run(["play", speaker[0], short, "-o", tmp_path / "out%02d" / "f.png", "-q"], capsys)
+    assert status == 2 and "field must be in the file name" in one_line_error(err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["short.csv"]
 
 
 def test_an_interrupted_phantom_session_leaves_no_folder(tmp_path):

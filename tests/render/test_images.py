@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from render.images import ImageSequenceWriter, read_image, write_image
+from render.images import ImageOutputError, ImageSequenceWriter, read_image, write_image
 
 pytestmark = pytest.mark.render
 
@@ -113,3 +113,20 @@ def test_sequence_writer_numbers_frames(tmp_path):
 def test_sequence_pattern_needs_one_integer_field(tmp_path, pattern):
     with pytest.raises(ValueError, match="exactly one integer field"):
         ImageSequenceWriter(tmp_path / pattern)
+
+
+def test_an_srgb_image_goes_to_exr_as_linear_light_premultiplied(tmp_path):
+    # 0, 128 and 255 of 255 in sRGB are 0, 0.2158605 and 1 in linear light (IEC 61966-2-1).
+    image = np.array([[[0, 128, 255, 255], [255, 255, 255, 128]]], dtype=np.uint8)
+    write_image(tmp_path / "a.exr", image)
+    back = read_image(tmp_path / "a.exr")
+    expected = np.array([[[0.0, 0.2158605, 1.0, 1.0], [128 / 255, 128 / 255, 128 / 255, 128 / 255]]])
+    np.testing.assert_allclose(back, expected, atol=1e-3)
+    write_image(tmp_path / "a.png", image)       # PNG keeps the encoded, straight values
+    np.testing.assert_array_equal(read_image(tmp_path / "a.png"), image)
+
+
+def test_rgba_into_a_format_without_alpha_is_refused(tmp_path):
+    with pytest.raises(ImageOutputError, match="has no alpha channel"):
+        write_image(tmp_path / "a.jpg", np.zeros((4, 4, 4), dtype=np.uint8))
+    assert list(tmp_path.iterdir()) == []

@@ -33,7 +33,7 @@ def test_every_quick_start_command_runs(tmp_path):
         assert words[0] == ".venv/bin/talkinghead", command
         words[0] = str(venv_bin / "talkinghead")
         result = subprocess.run(words, cwd=tmp_path, capture_output=True, text=True, timeout=600)
-        assert result.returncode == 0, f"{command}\\n{result.stderr}"
+        assert result.returncode == 0, f"{command}\n{result.stderr}"
         assert "Traceback" not in result.stderr, command
     for name in ("speaker.cpkg", "open.png", "say.mp4", "speech.wav", "speech.tsv", "track.csv", "talk.mp4",
                  "lipsync.mp4", "aligned.csv", "speech.fap", "fap.mp4"):

@@ -61,10 +61,16 @@ def test_lipsync_transcript_file_and_no_transcript(tmp_path, recording, capsys):
     (["lipsync", "{rec}", "--text", "Bob " * 40, "-o", "{tmp}/x.csv"], "word"),
     (["lipsync", "{rec}", "--text", "Bob bought", "-o", "{tmp}/x.csv"], "does not account for the speech"),
     (["lipsync", "{rec}", "--text", "!!", "-o", "{tmp}/x.csv"], "no speakable words"),
+    (["say", "hello", "-o", "{tmp}/x.mp4", "--timings", "{tmp}/folder.tsv"], "expected a file name, found a folder"),
+    (["say", "hello", "-o", "{tmp}/x.mp4", "--timings", "{tmp}/t.tsv", "--size", "17x17"], "even width and height"),
+    (["say", "hello", "-o", "{tmp}/x.mp4", "--max-frames", "3"], "over the limit of 3"),
+    (["lipsync", "{rec}", "--text", TEXT, "-o", "{tmp}/x.csv", "--timings", "{tmp}/x.csv"], "name the same file"),
+    (["lipsync", "{rec}", "--text", TEXT, "-o", "{tmp}/x.fap", "--max-frames", "3"], "over the limit of 3"),
 ])
 def test_errors_are_one_line_exit_2_and_leave_nothing(tmp_path, recording, capsys, argv, words):
     write_wav(tmp_path / "silent.wav", np.zeros(8000, np.int16), 16000)
     (tmp_path / "notes.wav").write_text("not audio\n")
+    (tmp_path / "folder.tsv").mkdir()
     before = set(tmp_path.iterdir())
     argv = [a.format(tmp=tmp_path, rec=recording[0]) for a in argv]
     assert main(argv + ["-q"]) == 2

@@ -107,7 +107,7 @@ def test_info_says_which_of_the_standard_six_a_speaker_has(tmp_path, capsys, nam
 
 @pytest.fixture(scope="module")
 def phantom_path(tmp_path_factory):
-    phantom = pytest.importorskip("conformation.phantom.head")
+    import conformation.phantom.head as phantom
     from conformation.phantom.fdp import with_mpeg4
 
     path = tmp_path_factory.mktemp("phantom") / "phantom.cpkg"

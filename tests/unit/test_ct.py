@@ -133,7 +133,7 @@ def test_mhd_local_compressed(tmp_path):
 def write_dicom_series(folder, vol, *, spacing=(0.8, 0.6), gap=2.0, positions=None,
                        rows_override=None):
     """A CT series by pydicom: slice k of ``vol`` (i columns, j rows), axial, shuffled names."""
-    pytest.importorskip("pydicom")
+    import pydicom  # noqa: F401
     from pydicom.dataset import FileDataset, FileMetaDataset
     from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
 
@@ -248,7 +248,7 @@ def test_axes_code():
 def test_ct_command_writes_surface_and_bones(tmp_path):
     from talkinghead.cmd_shapes import register_ct
 
-    trimesh = pytest.importorskip("trimesh")
+    import trimesh
     vol = two_balls()
     write_nrrd(tmp_path / "v.nrrd", vol)
     parser = argparse.ArgumentParser()

@@ -7,13 +7,12 @@ import json
 
 import numpy as np
 import pytest
+import trimesh
 
 from conformation.matching.matcher import _rotation, match, similarity_from_pairs
 from conformation.matching.distance import (DistanceField, ExactSurface, PointSet,
                                             closest_on_triangles)
 from conformation.matching.lattice import Lattice
-
-trimesh = pytest.importorskip("trimesh")
 
 
 def blob(subdivisions=3):

@@ -121,7 +121,7 @@ def test_missing_feature_points_are_an_error(package):
 
 
 def test_phantom_round_trip():
-    phantom = pytest.importorskip("conformation.phantom.head")
+    import conformation.phantom.head as phantom
     from conformation.phantom.fdp import fdp_from_geometry, with_mpeg4
 
     pkg = with_mpeg4(phantom.phantom_package(0, texture_size=32, n_samples=40))
@@ -255,7 +255,7 @@ def test_head_translation_has_no_fap_and_says_so(package):
 
 
 def test_expressions_on_the_phantom_move_the_mouth_as_table_c3_says():
-    phantom = pytest.importorskip("conformation.phantom.head")
+    import conformation.phantom.head as phantom
     from conformation.phantom.fdp import with_mpeg4
     from runtime.mpeg4 import EXPRESSIONS, expression_alpha
 

@@ -80,7 +80,7 @@ def test_archive_lists_the_documented_members(tmp_path):
 
 
 def test_written_manifest_validates_against_schema(tmp_path):
-    jsonschema = pytest.importorskip("jsonschema")
+    import jsonschema
     schema = json.loads(SCHEMA.read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
     for kwargs in ({}, {"textures": False}):
@@ -90,7 +90,7 @@ def test_written_manifest_validates_against_schema(tmp_path):
 
 
 def test_schema_rejects_what_the_reader_rejects():
-    jsonschema = pytest.importorskip("jsonschema")
+    import jsonschema
     schema = json.loads(SCHEMA.read_text())
     manifest = pk.manifest_of(make_package())
     jsonschema.validate(manifest, schema)

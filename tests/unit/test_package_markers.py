@@ -149,7 +149,7 @@ def test_nan_in_the_marker_arrays_is_refused_on_save_and_load(tmp_path):
 
 
 def test_a_manifest_with_markers_validates_against_the_schema(tmp_path):
-    jsonschema = pytest.importorskip("jsonschema")
+    import jsonschema
     from .test_package import SCHEMA
 
     path = tmp_path / "m.cpkg"

@@ -234,7 +234,7 @@ def test_nan_in_stored_organ_vertices_is_refused_on_load(tmp_path):
 
 
 def test_manifests_with_organs_validate_against_the_schema_and_it_rejects_bad_ones(tmp_path):
-    jsonschema = pytest.importorskip("jsonschema")
+    import jsonschema
     schema = json.loads(SCHEMA.read_text())
     path = tmp_path / "o.cpkg"
     pk.save_package(with_organs(markers=True), path)
