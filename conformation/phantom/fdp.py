@@ -3,7 +3,9 @@
 The phantom (and any face whose mouth corners are known) gets its FDP points from the neutral
 surface: the mouth corners (landmarks ``cheilion_l`` / ``cheilion_r``) give the mouth line and
 width w; the other points are read off the front profile (the most anterior vertex per 1 mm of
-height) of thin vertical strips:
+height) of thin vertical strips, placed across from the mouth's centre (the midpoint of the corners:
+the midline is the strip through it, x = +-w/4 the strips a quarter of the width to each side),
+so the points move with the face wherever it sits:
 
 =========  ==========================================  ==============================
 FDP        ISO/IEC 14496-2 description                 picked as
@@ -98,18 +100,19 @@ def fdp_from_geometry(vertices, landmarks):
     ahead = z > c[2]  # in front of the mouth corners: lips and chin, not the mouth's inside
     strip = 0.06 * w
 
-    def column(x0, lo, hi):
-        return _front(v, ahead & (np.abs(x - x0) < strip) & (y > lo) & (y < hi))
+    def column(dx, lo, hi):
+        # dx is measured from the mouth's centre, so the strips move with the face.
+        return _front(v, ahead & (np.abs(x - (c[0] + dx)) < strip) & (y > lo) & (y < hi))
 
     out = {"2.4": cl, "8.3": cl, "2.5": cr, "8.4": cr}
     band = 0.35 * w
-    for x0, inner_up, inner_lo, outer_up, outer_lo in (
+    for dx, inner_up, inner_lo, outer_up, outer_lo in (
         (0.0, "2.2", "2.3", "8.1", "8.2"),
         (+0.25 * w, "2.6", "2.8", "8.5", "8.7"),
         (-0.25 * w, "2.7", "2.9", "8.6", "8.8"),
     ):
-        up = column(x0, c[1], c[1] + band)
-        lo = column(x0, c[1] - band, c[1])
+        up = column(dx, c[1], c[1] + band)
+        lo = column(dx, c[1] - band, c[1])
         out[inner_up] = _pick(up, -y[up], inner_up)
         out[inner_lo] = _pick(lo, y[lo], inner_lo)
         out[outer_up] = _pick(up, z[up], outer_up)
