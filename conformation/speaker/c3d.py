@@ -83,14 +83,14 @@ def read_c3d_file(path, error):
     groups = _parameters(data, start, numbers, error)
     point = groups.get("POINT", {})
     if "USED" in point:
-        n_points = int(point["USED"][0])
+        n_points = int(_number(point, "USED", error, integer=True, minimum=0))
     if "SCALE" in point:
-        scale = float(point["SCALE"][0])
+        scale = _number(point, "SCALE", error)
     if "DATA_START" in point:
-        data_block = int(point["DATA_START"][0])
+        data_block = int(_number(point, "DATA_START", error, integer=True, minimum=1))
     n_frames = last - first + 1
     if "FRAMES" in point and last == 65535:        # more frames than a 16-bit word holds
-        n_frames = int(point["FRAMES"][0])
+        n_frames = int(_number(point, "FRAMES", error, integer=True, minimum=0))
     if n_frames < 1:
         raise error(f"header: first frame {first}, last frame {last}: no frames")
     labels = []
@@ -102,7 +102,7 @@ def read_c3d_file(path, error):
     if len(labels) != n_points:
         raise error(f"POINT:LABELS: expected {n_points} labels (POINT:USED), found {len(labels)}")
     units = str(point["UNITS"][0]) if "UNITS" in point and len(point["UNITS"]) else "mm"
-    rate = float(point["RATE"][0]) if "RATE" in point and len(point["RATE"]) else header_rate
+    rate = _number(point, "RATE", error) if "RATE" in point and len(point["RATE"]) else header_rate
     rate = rate if np.isfinite(rate) and rate > 0 else None
     analog_per_frame = n_analog
     is_float = scale < 0
@@ -119,6 +119,27 @@ def read_c3d_file(path, error):
     raw = data[offset:offset + need]
     with np.errstate(all="ignore"):         # damaged numbers become NaN, then gaps
         return C3DContents(labels, _points(raw, n_frames, n_points, is_float, scale, numbers), units, rate)
+
+
+def _number(point, name, error, *, integer=False, minimum=None):
+    """The first value of the numeric parameter ``POINT:name``, checked.
+
+    A parameter the file names but leaves empty, stores as text, or fills with a value out of
+    range is ``error("POINT:name: expected ..., found ...")``.
+    """
+    values = point[name]
+    kind = "an integer" if integer else "a number"
+    if minimum is not None:
+        kind += f" >= {minimum}"
+    if len(values) == 0:
+        raise error(f"POINT:{name}: expected {kind}, found no value")
+    if isinstance(values, list):
+        raise error(f"POINT:{name}: expected {kind}, found text {values[0][:20]!r}")
+    value = float(values[0])
+    if (not np.isfinite(value) or (integer and value != int(value))
+            or (minimum is not None and value < minimum)):
+        raise error(f"POINT:{name}: expected {kind}, found {value:g}")
+    return value
 
 
 def _points(raw, n_frames, n_points, is_float, scale, numbers):
