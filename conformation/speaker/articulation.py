@@ -35,12 +35,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from runtime.errors import InputError
+
 __all__ = [
     "DEFAULT_RECIPE",
+    "OPTIONAL_DOFS",
     "PARTS",
     "SIGN_RULES",
     "ArticulationModel",
     "DofSpec",
+    "RecipeError",
     "estimate_alpha",
     "guided_pca",
     "guided_scores",
@@ -49,6 +53,12 @@ __all__ = [
 SIGN_RULES = ("+x", "-x", "+y", "-y", "+z", "-z", "aperture")
 PARTS = ("all", "upper", "lower")
 LIP_GROUPS = ("lips", "lip_contour")
+#: DOFs a session may lack the points of: they are skipped (with a note) instead of refused.
+OPTIONAL_DOFS = ("larynx",)
+
+
+class RecipeError(InputError):
+    """A DOF of the recipe that the session's points cannot give (none of its points, or still)."""
 
 
 @dataclass(frozen=True)
@@ -163,24 +173,26 @@ def _rotation_rate(points, displacement):
     return sol[:3]
 
 
-def _sign_value(spec, column, idx, mean, lip_y, all_idx):
+def _sign_value(spec, column, idx, mean, lip_y, all_idx, where):
     if spec.sign == "aperture":
         idx = all_idx
         up = idx[mean[idx, 1] > lip_y]
         lo = idx[mean[idx, 1] <= lip_y]
         if len(up) == 0 or len(lo) == 0:
-            raise ValueError(f"DOF {spec.name!r}: sign 'aperture' needs points above and below the mouth line")
+            raise RecipeError(f"{where}DOF {spec.name!r}: sign 'aperture': expected points of groups "
+                              f"{list(spec.groups)} above and below the mouth line, found {len(up)} above "
+                              f"and {len(lo)} below")
         return column[up, 1].mean() - column[lo, 1].mean()
     axis = "xyz".index(spec.sign[1])
     value = column[idx, axis].mean()
     return value if spec.sign[0] == "+" else -value
 
 
-def _extract(r, labels, groups, recipe, mean, lip_y, sigma, k_sig, rotations=()):
+def _extract(r, labels, groups, recipe, mean, lip_y, sigma, k_sig, rotations=(), where=""):
     """One guided-PCA pass over the centred frames ``r`` (T, 3N); see :func:`guided_pca`.
 
     ``sigma`` (3N,) is the noise SD per coordinate used by the significance test (None: keep
-    every coefficient).
+    every coefficient); ``where`` ("file: " or "") starts every error message.
     """
     n = len(labels)
     total = float((r ** 2).sum())
@@ -198,11 +210,12 @@ def _extract(r, labels, groups, recipe, mean, lip_y, sigma, k_sig, rotations=())
     for spec in recipe:
         idx = _points_of(spec, groups, labels, mean, lip_y)
         if len(idx) == 0:
-            if spec.name == "larynx":
-                notes.append(f"larynx skipped: the session has no points in {list(spec.groups)}")
+            if spec.name in OPTIONAL_DOFS:
+                notes.append(f"{spec.name} skipped: the session has no points in {list(spec.groups)}")
                 continue
-            raise ValueError(f"DOF {spec.name!r}: no model points in groups {list(spec.groups)} "
-                             f"(part {spec.part!r}); groups present: {sorted(groups)}")
+            raise RecipeError(f"{where}groups: DOF {spec.name!r}: expected model points (not skull markers) "
+                              f"in groups {list(spec.groups)} (part {spec.part!r}), found none; "
+                              f"groups present: {sorted(groups)}")
         axes = np.array(["xyz".index(c) for c in spec.coords])
         coords = (3 * idx[:, None] + axes).ravel()
         sub = r[:, coords]
@@ -210,12 +223,13 @@ def _extract(r, labels, groups, recipe, mean, lip_y, sigma, k_sig, rotations=())
         s = sub @ vt[0]             # the first PC's score (left singular vector times sigma)
         sd = float(s.std())
         if sd <= 1e-12:
-            raise ValueError(f"DOF {spec.name!r}: its points do not move once earlier DOFs are removed")
+            raise RecipeError(f"{where}DOF {spec.name!r}: expected its points in groups {list(spec.groups)} to "
+                              f"move, found them still once the earlier DOFs are removed")
         s = s / sd
         c = significant(r.T @ s / float(s @ s), s)
         every = _points_of(DofSpec(spec.name, spec.groups, spec.sign), groups, labels, mean, lip_y)
         sign = 1.0
-        if _sign_value(spec, c.reshape(n, 3), idx, mean, lip_y, every) < 0:
+        if _sign_value(spec, c.reshape(n, 3), idx, mean, lip_y, every, where) < 0:
             s, c, sign = -s, -c, -1.0
         step = {"name": spec.name, "coords": coords.tolist(), "direction": (sign * vt[0]).tolist(), "sd": sd}
         r = r - np.outer(s, c)
@@ -248,7 +262,8 @@ def _extract(r, labels, groups, recipe, mean, lip_y, sigma, k_sig, rotations=())
     return names, cols, scores, table, notes, steps, r
 
 
-def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE, significance=3.0, rotations=ROTATIONS):
+def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE, significance=3.0, rotations=ROTATIONS,
+               where=None):
     """Extract the recipe's DOFs from frames of model points.
 
     Parameters
@@ -271,6 +286,8 @@ def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE, significance=3.
         column there), times its centred square is taken out of the residual. A regression of
         the residual on the square was tried instead and rejected: in a 60-frame session the
         square correlates by chance (up to 0.2-0.3) with later DOFs and takes part of them.
+    where : str, optional
+        The session's file, named in :class:`RecipeError` messages.
 
     Returns
     -------
@@ -278,8 +295,10 @@ def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE, significance=3.
 
     Raises
     ------
+    RecipeError
+        When a DOF not in :data:`OPTIONAL_DOFS` finds none of its points, or they do not move.
     ValueError
-        When a DOF other than ``larynx`` finds none of its points, or the frames do not vary.
+        When the frames are malformed or do not vary.
     """
     x = np.asarray(frames, dtype=np.float64)
     if x.ndim != 3 or x.shape[1:] != (len(labels), 3):
@@ -301,13 +320,14 @@ def guided_pca(frames, labels, groups, *, recipe=DEFAULT_RECIPE, significance=3.
     lips = corners or [pos[s] for g in LIP_GROUPS for s in groups.get(g, ()) if s in pos]
     lip_y = float(mean[lips, 1].mean()) if lips else float(mean[:, 1].mean())
 
-    out = _extract(r, labels, groups, recipe, mean, lip_y, None, None, rotations)
+    at = f"{where}: " if where else ""
+    out = _extract(r, labels, groups, recipe, mean, lip_y, None, None, rotations, at)
     if significance is not None:
         # The noise per coordinate: what the first pass leaves, over its residual degrees of
         # freedom (the mean and a score per DOF).
         dof = max(t_n - 1 - len(out[0]), 1)
         sigma = np.sqrt((out[-1] ** 2).sum(axis=0) / dof)
-        out = _extract(r, labels, groups, recipe, mean, lip_y, sigma, float(significance), rotations)
+        out = _extract(r, labels, groups, recipe, mean, lip_y, sigma, float(significance), rotations, at)
     names, cols, scores, table, notes, steps, res = out
     return ArticulationModel(labels=list(labels), mean=mean, columns=np.array(cols), scores=np.stack(scores, axis=1),
                              names=names, variance=table, notes=notes, residual=res.reshape(t_n, n, 3), steps=steps)

@@ -148,7 +148,8 @@ def build_session(session: Session, generic: Generic, *, settings=None, quiet=Tr
 
     # 1. Guided PCA.
     t0 = time.perf_counter()
-    model = guided_pca(session.points[:, model_idx], model_labels, session.groups, recipe=session.recipe)
+    model = guided_pca(session.points[:, model_idx], model_labels, session.groups, recipe=session.recipe,
+                       where=session.description or str(session.root))
     timings["guided_pca_s"] = time.perf_counter() - t0
     bar.update(1)
 

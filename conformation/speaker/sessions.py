@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 import tomllib
 
-from conformation.speaker.articulation import DEFAULT_RECIPE, DofSpec
+from conformation.speaker.articulation import DEFAULT_RECIPE, OPTIONAL_DOFS, DofSpec
 from conformation.speaker.mocap import Mocap, read_mocap
 from runtime.errors import InputError
 from runtime.text import read_text
@@ -167,6 +167,8 @@ class Session:
     gaps : list of Gap
     source : dict, what was read (files, units) for the package's provenance
     photos : Photos or None
+    description : str, the file describing the session (``session.toml``, ``groups.json``),
+        named in errors the build finds later
     """
 
     root: Path
@@ -186,6 +188,7 @@ class Session:
     gaps: list = field(default_factory=list)
     source: dict = field(default_factory=dict)
     photos: Photos | None = None
+    description: str = ""
 
     @property
     def n_frames(self):
@@ -344,6 +347,25 @@ def _recipe(entries, where):
     return out
 
 
+def _check_recipe_groups(recipe, groups, skull, where):
+    """Every DOF of the recipe (but the optional ones) must find model points in its groups.
+
+    A misnamed group (``mandible`` for ``jaw``) would otherwise surface only after head motion
+    and gap filling, inside the guided PCA.
+    """
+    skull = set(skull)
+    for spec in recipe:
+        if spec.name in OPTIONAL_DOFS:
+            continue
+        named = [g for g in spec.groups if g in groups]
+        if any(s not in skull for g in named for s in groups[g]):
+            continue
+        found = (f"only skull markers in {named}" if named else
+                 f"no such group; the session's groups are {sorted(groups)}")
+        raise SessionError(f"{where}: groups: DOF {spec.name!r} expected points (not skull markers) in "
+                           f"groups {list(spec.groups)}, found {found}")
+
+
 def session_from_mocap(mocap: Mocap, *, root, speaker, groups, skull, neutral, landmarks=None,
                        frame_labels=None, generic_mesh=None, generic_landmarks=None, recipe=None,
                        max_gap=DEFAULT_MAX_GAP, where=None):
@@ -395,6 +417,8 @@ def session_from_mocap(mocap: Mocap, *, root, speaker, groups, skull, neutral, l
         if not 0 <= f < mocap.n_frames:
             raise SessionError(f"{where}: frame_labels: frame {f} outside [0, {mocap.n_frames})")
         fl[f] = str(v)
+    recipe = list(recipe) if recipe is not None else list(DEFAULT_RECIPE)
+    _check_recipe_groups(recipe, grp, skull_labels, where)
 
     skull_index = np.array([labels.index(s) for s in skull_labels])
     stabilised, head = remove_head_motion(mocap.points, skull_index, int(neutral))
@@ -404,7 +428,7 @@ def session_from_mocap(mocap: Mocap, *, root, speaker, groups, skull, neutral, l
         groups=grp, skull=list(skull_labels), neutral=int(neutral), frame_labels=fl, landmarks=lm,
         generic_mesh=None if generic_mesh is None else Path(generic_mesh),
         generic_landmarks=None if generic_landmarks is None else Path(generic_landmarks),
-        recipe=list(recipe) if recipe is not None else list(DEFAULT_RECIPE), head_motion=head, gaps=gaps,
+        recipe=recipe, head_motion=head, gaps=gaps, description=where,
         source={"mocap": mocap.source, "mocap_units": mocap.units, "frames": mocap.n_frames,
                 "points": len(labels), "rate": mocap.rate, "max_gap": int(max_gap)},
     )
