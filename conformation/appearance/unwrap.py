@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from conformation.speaker.settings import BuildError
 from runtime.model import vertex_normals
 
 __all__ = ["TexelMap", "ShapeFreeTextures", "rasterise_uv", "depth_map", "unwrap_frame",
@@ -196,11 +197,22 @@ def depth_map(vertices, faces, camera):
     return zbuf.reshape(height, width)
 
 
+def _photo_name(photo):
+    """How errors name a photo: its file, or ``photo`` for an array."""
+    return "photo" if isinstance(photo, np.ndarray) else str(photo)
+
+
 def as_float_image(image):
     """An image as (H, W, 3) float32 linear 0..1 (path, or array uint8/uint16/float, C 1/3/4).
 
     A fourth channel (alpha) is dropped; one channel is repeated.
+
+    Raises
+    ------
+    BuildError
+        Naming the photo (its file when given a path) and what it holds.
     """
+    name = _photo_name(image)
     if not isinstance(image, np.ndarray):
         from render.images import read_image
 
@@ -209,7 +221,7 @@ def as_float_image(image):
     if image.ndim == 2:
         image = image[:, :, None]
     if image.ndim != 3 or image.shape[2] not in (1, 3, 4):
-        raise ValueError(f"photo must be (H, W[, 1|3|4]), got shape {image.shape}")
+        raise BuildError(f"{name}: channels: expected an (H, W[, 1|3|4]) image, found shape {image.shape}")
     if image.dtype == np.uint8:
         out = image.astype(np.float32) / 255.0
     elif image.dtype == np.uint16:
@@ -217,9 +229,9 @@ def as_float_image(image):
     elif image.dtype.kind == "f":
         out = image.astype(np.float32)
         if not np.all(np.isfinite(out)):
-            raise ValueError("photo has NaN or infinite values")
+            raise BuildError(f"{name}: pixels: expected finite values, found NaN or infinite ones")
     else:
-        raise ValueError(f"photo dtype must be uint8, uint16 or float, got {image.dtype}")
+        raise BuildError(f"{name}: pixel type: expected uint8, uint16 or float, found {image.dtype}")
     if out.shape[2] == 1:
         out = np.repeat(out, 3, axis=2)
     return out[:, :, :3]
@@ -314,7 +326,7 @@ def unwrap_frame(vertices, texel_map, photos, cameras, *, power=2.0, depth_toler
     texel_map : TexelMap
         From :func:`rasterise_uv` on the generic mesh's UVs and faces.
     photos : sequence of images or paths, one per camera
-        Any size and bit depth OpenImageIO reads; each must match its camera's size.
+        Any bit depth OpenImageIO reads; each must have its camera's calibrated size.
     cameras : sequence of CalibratedCamera
     power : float
         Exponent of the viewing-angle weight ``cos(theta) ** power``.
@@ -332,6 +344,11 @@ def unwrap_frame(vertices, texel_map, photos, cameras, *, power=2.0, depth_toler
     image : (H, W, 3) float32 in [0, 1]
     seen : (H, W) bool
     weight : (H, W) float32
+
+    Raises
+    ------
+    BuildError
+        A photo that cannot be read as an image, or whose size is not its camera's.
     """
     if len(photos) != len(cameras):
         raise ValueError(f"{len(photos)} photos for {len(cameras)} cameras")
@@ -357,8 +374,9 @@ def unwrap_frame(vertices, texel_map, photos, cameras, *, power=2.0, depth_toler
     for photo, camera in zip(photos, cameras):
         image = as_float_image(photo)
         if image.shape[1::-1] != tuple(camera.size):
-            raise ValueError(f"photo for camera {camera.name!r} is {image.shape[1]}x{image.shape[0]}, "
-                             f"the camera is calibrated for {camera.size[0]}x{camera.size[1]}")
+            raise BuildError(f"{_photo_name(photo)}: size: expected {camera.size[0]}x{camera.size[1]} pixels "
+                             f"(camera {camera.name!r} is calibrated for that), found "
+                             f"{image.shape[1]}x{image.shape[0]}")
         to_camera = camera.center - points
         to_camera /= np.linalg.norm(to_camera, axis=1, keepdims=True)
         facing = np.einsum("mc,mc->m", face_normals, to_camera) > min_cosine

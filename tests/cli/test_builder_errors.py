@@ -33,3 +33,34 @@ def test_build_of_a_session_with_misnamed_groups(session_folder, tmp_path, capsy
     assert f"{toml}: groups: DOF 'jaw_open' expected points" in err
     assert "['jaw', 'chin']" in err and "'mandible'" in err
     assert not (tmp_path / "p.cpkg").exists()
+
+
+def test_build_with_a_photo_of_another_size_than_its_camera(session_folder, tmp_path, capsys):
+    import json
+
+    import numpy as np
+
+    from conformation.appearance.cameras import from_runtime_camera, write_cameras
+    from render.images import write_image
+    from runtime.camera import Camera
+
+    folder = tmp_path / "session"
+    folder.mkdir()
+    for f in session_folder.iterdir():
+        (folder / f.name).symlink_to(f)
+    (folder / "session.toml").unlink()
+    (folder / "session.toml").write_text((session_folder / "session.toml").read_text()
+                                         + '\n[photos]\nindex = "photos.json"\n')
+    front = from_runtime_camera(Camera(eye=(0.0, -40.0, 500.0), target=(0.0, -40.0, 0.0), fov_y=40.0), (64, 48),
+                                name="front")
+    write_cameras(folder / "cameras.json", [front])
+    frames = []
+    for n in range(3):
+        write_image(folder / f"f{n}.png", np.zeros((24 if n == 1 else 48, 64, 3), np.uint8))
+        frames.append({"frame": n, "photos": [f"f{n}.png"]})
+    (folder / "photos.json").write_text(json.dumps({"cameras": "cameras.json", "frames": frames}))
+    out = tmp_path / "p.cpkg"
+    err = _one_line_error(capsys, ["build", str(folder), "-o", str(out), "--levels", "0", "--texture-model", "convex",
+                                   "--texture-size", "16", "-q"])
+    assert f"{folder / 'f1.png'}: size: expected 64x48 pixels (camera 'front' is calibrated for that), found 64x24" in err
+    assert not out.exists()

@@ -6,6 +6,7 @@ import pytest
 from conformation.appearance.unwrap import (as_float_image, depth_map, fill_unseen, rasterise_uv, shape_free_textures,
                                      unwrap_frame)
 from conformation.appearance.cameras import CalibratedCamera, from_runtime_camera
+from conformation.speaker.settings import BuildError
 from runtime.camera import Camera
 
 OCCLUDER_Z, OCCLUDER_HALF = 20.0, 10.0
@@ -152,9 +153,9 @@ def test_two_cameras_with_lens_distortion_fill_each_others_hidden_texels():
 def test_photo_errors_name_the_camera_and_size():
     vertices, faces, uv = scene()
     texel_map = rasterise_uv(uv, faces, (32, 32))
-    with pytest.raises(ValueError, match="calibrated for 200x200"):
+    with pytest.raises(BuildError, match=r"^photo: size: expected 200x200 pixels \(camera 'front' .*found 100x100"):
         unwrap_frame(vertices, texel_map, [np.zeros((100, 100, 3), np.uint8)], [front_camera()])
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(BuildError, match="NaN"):
         as_float_image(np.full((4, 4, 3), np.nan, np.float32))
 
 
