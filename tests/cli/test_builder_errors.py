@@ -64,3 +64,17 @@ def test_build_with_a_photo_of_another_size_than_its_camera(session_folder, tmp_
                                    "--texture-size", "16", "-q"])
     assert f"{folder / 'f1.png'}: size: expected 64x48 pixels (camera 'front' is calibrated for that), found 64x24" in err
     assert not out.exists()
+
+
+def test_build_with_a_generic_missing_its_texture_weights(session_folder, tmp_path, capsys):
+    import numpy as np
+
+    with np.load(session_folder / "generic.npz") as z:
+        arrays = dict(z)
+    arrays["textures"] = np.zeros((2, 8, 8, 3), np.uint8)       # two key textures, no weights
+    np.savez(tmp_path / "generic.npz", **arrays)
+    out = tmp_path / "p.cpkg"
+    err = _one_line_error(capsys, ["build", str(session_folder), "-o", str(out), "--generic", str(tmp_path / "generic.npz"),
+                                   "--landmarks", str(session_folder / "generic_landmarks.json"), "--levels", "0", "-q"])
+    assert f"{tmp_path / 'generic.npz'}: texture_weights: expected a (2, P + 1) array for the 2 textures, found none" in err
+    assert not out.exists()
