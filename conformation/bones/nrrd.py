@@ -169,7 +169,7 @@ def write_nrrd(path, volume, *, dtype="int16"):
     d = volume.directions * volume.spacing[None, :]
     space = {"LPS": "left-posterior-superior", "RAS": "right-anterior-superior"}.get(
         volume.space, None)
-    lines = ["NRRD0005", "# written by talkinghead (conformation.bones.ct)", "dimension: 3",
+    lines = ["NRRD0005", "# written by talkinghead (conformation.bones.nrrd)", "dimension: 3",
              f"type: {names[dtype]}", "sizes: " + " ".join(str(s) for s in volume.shape),
              "endian: little", "encoding: gzip"]
     if space:

@@ -29,8 +29,9 @@ VISEMES = {
     "m": [0.0, 0.2, -1.3, -0.5, 0.0, 0.0],
     "f": [0.4, -0.6, 0.5, 1.6, -0.8, 0.3],
 }
-#: SD of the random key poses per DOF (phantom SD units): speech moves the jaw and lips more than
-#: it raises the upper lip or advances the jaw.
+#: SD of the random key poses per DOF (phantom SD units): one for every DOF, so a session's
+#: trajectory, whitened and rescaled to it (:func:`conformation.phantom.session.phantom_trajectory`),
+#: has the unit SD per DOF that the guided PCA's scores have.
 KEY_SD = np.ones(6)
 
 # Physical amplitude per SD of each articulation (degrees or millimetres per SD).

@@ -162,7 +162,9 @@ def generic_bones(*, skull_vertices=4000, mandible_vertices=1500, voxel=1.5):
     Parameters
     ----------
     skull_vertices, mandible_vertices : int
-        Vertex budgets after simplification (the issue asks >= 3,000 and >= 1,000).
+        Vertex budgets after simplification. The defaults give a full-size generic of at
+        least 3,000 skull and 1,000 mandible vertices (closed and outward); tests pass
+        smaller budgets with a coarser ``voxel``.
     voxel : float
         Marching-cubes grid step, mm (coarser is faster, for tests).
 

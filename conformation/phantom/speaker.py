@@ -36,7 +36,7 @@ def build_phantom_speaker(seed=0, *, quiet=True, n_frames=60, folder=None, setti
 
     def run(where):
         # No photos: the demo stays fast and needs no GL to build (the generic phantom's key
-        # textures become the package's, as before).
+        # textures become the package's).
         write_phantom_session(where, seed, n_frames=n_frames, photos=False)
         session = load_session(where)
         generic = load_generic(session.generic_mesh, session.generic_landmarks)

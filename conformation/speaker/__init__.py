@@ -1,8 +1,18 @@
 """The speaker pipeline: a motion-capture session and a generic mesh into a conformation package.
 
-Rooms: :mod:`.sessions` (session folders, head-motion removal, gaps), :mod:`.mocap` (C3D, TRC,
-CSV), :mod:`.articulation` (guided PCA), :mod:`.transfer` (fleshpoints on the hi-def mesh and
-the per-frame deformation), :mod:`.pipeline` (the build), :mod:`.textures` (the package's
-textures: the generic's own or a texture model fitted to the session's photos),
-:mod:`.tracking` (alpha from new marker frames) and :mod:`.report` (the HTML build report).
+Rooms, in the order a build meets them:
+
+- input: :mod:`.sessions` (session folders, photo indexes, head-motion removal, gaps),
+  :mod:`.mocap` (C3D, TRC and CSV readers, the C3D writer) with :mod:`.c3d` (the strict C3D
+  reader), :mod:`.generic` (the generic mesh, its UVs, texture and landmarks) and
+  :mod:`.settings` (the build's settings and :class:`~.settings.BuildError`);
+- the model: :mod:`.articulation` (guided PCA), :mod:`.neutral` (the generic fitted through the
+  neutral frame's fleshpoints) with :mod:`.shell` (its edge-length-keeping energy) and
+  :mod:`.lips` (both sides' lip contours), :mod:`.transfer` (fleshpoints on the hi-def mesh and
+  the per-frame deformation), :mod:`.fdp` (the MPEG-4 feature points and FAPUs) and
+  :mod:`.textures` (the generic's own textures or a texture model fitted to the photos);
+- :mod:`.pipeline` (the build that composes them);
+- after the build: :mod:`.tracking` (alpha from new marker frames), :mod:`.evaluation`
+  (real-data measures of how faithfully a package reproduces its session), :mod:`.report` (the
+  HTML build report) with :mod:`.figures` (its pictures).
 """

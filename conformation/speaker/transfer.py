@@ -1,26 +1,34 @@
-"""High-definition transfer: from fleshpoint frames to the generic mesh's M and A (method 5).
+"""High-definition transfer: fleshpoints on the generic mesh and the per-frame deformation (method 5).
 
-1. The fleshpoints' low-resolution surface: a Delaunay triangulation of the neutral frame's
-   points in a cylindrical projection about the vertical axis (the face looks toward +z),
-   without the triangles whose longest edge exceeds ``max_edge_ratio`` times the median.
-2. The generic mesh matched onto that surface (:func:`conformation.matching.matcher.match`) with the
-   landmark pairs.
-3. Every fleshpoint located on the matched mesh (closest triangle and barycentric
-   coordinates): points without a vertex are followed by their barycentric coordinates.
-4. Every frame: the matched mesh deformed so that each located fleshpoint follows its measured
-   displacement (all fleshpoints paired), by the smooth deformation minimising::
+The pieces :func:`conformation.speaker.pipeline.build_session` composes once the neutral fit
+(:mod:`conformation.speaker.neutral`) has deformed the generic onto the neutral frame:
+
+- :func:`triangulate_fleshpoints`: the fleshpoints' low-resolution surface, a Delaunay
+  triangulation of the neutral frame's points in a cylindrical projection about the vertical
+  axis (the face looks toward +z), without the triangles whose longest edge exceeds
+  ``max_edge_ratio`` times the median (the surface the optional lattice match and the neutral
+  fit's facing test use).
+- :func:`locate`, :func:`vertex_locations` and :func:`place`: a point's place on a mesh as a
+  triangle and barycentric coordinates, and the points at such places on any vertices (a
+  frame's mesh, the mean, the basis), so fleshpoints without a vertex of their own follow the
+  mesh.
+- :class:`FrameDeformer`: the fitted neutral deformed so that each placed fleshpoint follows its
+  measured displacement (all fleshpoints paired), by the smooth deformation minimising::
 
        sum_k |B_k u - d_k|^2 + mu * |L u|^2 + lam * sum_ij w_ij |u_i - u_j|^2 + eps * |u|^2
 
-   with ``u`` (V, 3) the vertex displacements, ``B_k`` fleshpoint k's barycentric row, ``L``
-   the graph Laplacian of the mesh (coincident UV-seam copies welded), ``mu`` a bending
-   weight, ``lam`` a membrane weight (``w_ij`` the Laplacian's edge weights) and ``eps`` a small
-   pull to rest far from every fleshpoint. The mesh's own
-   connectivity carries the deformation, so the upper and lower lips move apart where the
-   mesh is open between them; a trilinear lattice (the matching's free-form part) is
-   continuous across the mouth slit and drags the upper lip with the lower one. The system is
-   linear and the same for every frame: one sparse factorisation serves all frames.
-5. The regression of the frames' vertices on their alpha: ``[1, alpha] @ [M; A]`` (Eq. 4).
+  with ``u`` (V, 3) the vertex displacements, ``B_k`` fleshpoint k's barycentric row, ``L``
+  the graph Laplacian of the mesh (coincident UV-seam copies welded by :func:`weld`), ``mu`` a
+  bending weight, ``lam`` a membrane weight (``w_ij`` the Laplacian's edge weights) and ``eps``
+  a small pull to rest far from every fleshpoint. The mesh's own connectivity carries the
+  deformation, so the upper and lower lips move apart where the mesh is open between them (a
+  trilinear lattice is continuous across the mouth slit and would drag the upper lip with the
+  lower one). The system is linear and the same for every frame: one sparse factorisation
+  serves all frames, and the pipeline applies it to the regression of the fleshpoint
+  displacements on alpha, which gives the regression of the frames' meshes, ``[1, alpha] @
+  [M; A]`` (Eq. 4), in P + 1 solves instead of T.
+- :func:`extend_displacements`: the same energy extending displacements known at some vertices
+  (the part of the mesh the lattice match moved) smoothly to the whole mesh.
 """
 
 from __future__ import annotations
@@ -170,7 +178,7 @@ def _laplacian(v, f, n, kind):
 
 @dataclass
 class FrameDeformer:
-    """The per-frame paired deformation of a mesh (module docstring, step 4).
+    """The per-frame paired deformation of a mesh (see the module docstring).
 
     Parameters
     ----------
