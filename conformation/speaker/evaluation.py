@@ -18,6 +18,7 @@ import dataclasses
 
 import numpy as np
 
+from conformation.matching.matcher import similarity_from_pairs
 from conformation.speaker.sessions import rigid_fit
 from conformation.speaker.transfer import place
 
@@ -82,12 +83,8 @@ def upper_face_distortion(mean, faces, generic_vertices, landmarks):
     """
     m = np.asarray(mean, dtype=np.float64)
     g = np.asarray(generic_vertices, dtype=np.float64)
-    cg, cm = g.mean(axis=0), m.mean(axis=0)
-    u, s, vt = np.linalg.svd((g - cg).T @ (m - cm))
-    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(vt.T @ u.T))])
-    rot = vt.T @ d @ u.T
-    scale = float((s * np.diag(d)).sum() / ((g - cg) ** 2).sum())
-    ga = (g - cg) @ rot.T * scale + cm
+    sim = similarity_from_pairs(g, m, scale=True)          # every vertex paired with itself
+    ga = g @ sim[:3, :3].T + sim[:3, 3]
     eye_y = m[[landmarks["exocanthion_l"], landmarks["exocanthion_r"]], 1].mean()
     ear_z = m[[landmarks["tragion_l"], landmarks["tragion_r"]], 2].mean()
     upper = (m[:, 1] > eye_y - 5) & (m[:, 2] > ear_z) & (m[:, 1] < m[landmarks["glabella"], 1] + 40)

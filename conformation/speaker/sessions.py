@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 import tomllib
 
+from conformation.matching.matcher import similarity_from_pairs
 from conformation.speaker.articulation import DEFAULT_RECIPE, OPTIONAL_DOFS, DofSpec
 from conformation.speaker.mocap import Mocap, read_mocap
 from runtime.errors import InputError
@@ -220,13 +221,8 @@ def rigid_fit(src, dst):
     R : (3, 3) float64, det +1
     t : (3,) float64
     """
-    src = np.asarray(src, dtype=np.float64)
-    dst = np.asarray(dst, dtype=np.float64)
-    ms, md = src.mean(axis=0), dst.mean(axis=0)
-    u, _, vt = np.linalg.svd((dst - md).T @ (src - ms))
-    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
-    r = u @ d @ vt
-    return r, md - r @ ms
+    m = similarity_from_pairs(src, dst, scale=False)
+    return m[:3, :3], m[:3, 3]
 
 
 def remove_head_motion(points, skull_index, neutral):
