@@ -15,6 +15,22 @@ REPO = Path(__file__).resolve().parents[1]
 #: ``../shared/data`` beside the repository (real scans and captures; CI has it).
 DATA = REPO.parent / "shared" / "data"
 
+#: English sentences the speech benchmarks say: every viseme class, bilabials in most.
+SENTENCES = (
+    "The quick brown fox jumps over the lazy dog.",
+    "Getting married is something you do not want to take lightly.",
+    "Please bring me a bowl of warm vegetable soup.",
+    "My mother baked fresh bread for the whole family.",
+    "We will meet at five past nine by the old bridge.",
+    "She sells sea shells by the sea shore every summer.",
+    "A big map of the world hung above the piano.",
+    "Few people have ever seen a purple moose in Maine.",
+    "Thank you very much for coming to the meeting today.",
+    "Bob bought a bottle of milk and a box of biscuits.",
+    "Open the window before the room becomes too warm.",
+    "Every morning I drink a cup of black coffee.",
+)
+
 
 def load_package(seed, texture_size):
     """The phantom head's package and a line that says what it is.

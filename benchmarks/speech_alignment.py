@@ -33,20 +33,8 @@ from speech.audio import read_audio, speech_extent, write_wav
 from speech.espeak import synthesise
 from speech.evaluate import boundary_errors, even_spacing
 
-SENTENCES = (
-    "The quick brown fox jumps over the lazy dog.",
-    "Getting married is something you do not want to take lightly.",
-    "Please bring me a bowl of warm vegetable soup.",
-    "My mother baked fresh bread for the whole family.",
-    "We will meet at five past nine by the old bridge.",
-    "She sells sea shells by the sea shore every summer.",
-    "A big map of the world hung above the piano.",
-    "Few people have ever seen a purple moose in Maine.",
-    "Thank you very much for coming to the meeting today.",
-    "Bob bought a bottle of milk and a box of biscuits.",
-    "Open the window before the room becomes too warm.",
-    "Every morning I drink a cup of black coffee.",
-)
+from _common import SENTENCES
+
 
 
 def run(rate, folder):
