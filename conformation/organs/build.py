@@ -25,7 +25,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from conformation.organs.clearance import Clearance, sweep_alphas, sweep_clearance
+from conformation.organs.cavity import FOLLOW_MM, FRONT_DEPTH, pressed_back
+from conformation.organs.clearance import Clearance, FaceSweep, sweep_alphas, sweep_clearance
 from conformation.organs.dentition import dentition, exposed_crown
 from conformation.organs.fitting import VERTICAL_RANGE, Placement, mouth_interior, mouth_of
 from conformation.organs.jaw import JawEstimate, jaw_motion
@@ -48,7 +49,17 @@ COLOURS = {
 }
 #: Clearance the teeth keep behind the lips over the sweep (mm).
 MARGIN_MM = 0.8
+#: The teeth's sweep visits each parameter alone, not the box's corners (the whole box is
+#: reported apart: ``clearance_whole_box``).
 CORNERS = False
+#: Face triangles this far beyond the checked organs' box are left out of a sweep (mm): the face
+#: moves less near the mouth within the sweep, the teeth less over the placement rounds.
+SWEEP_REACH_MM = 40.0
+#: How far the cavity's front keeps behind the face's front limit (mm): close, so that a line
+#: of sight grazing the lips' inner edge still meets it (its front faces away, never drawn).
+CAVITY_MARGIN_MM = 0.3
+#: Values per parameter in the sweep the cavity is pressed back over.
+CAVITY_STEPS = 5
 
 
 @dataclass
@@ -103,53 +114,80 @@ def _mesh_organ(name, mesh, motion):
                  motion=motion, colour=COLOURS[name])
 
 
-def _at_rest(mesh, motion, occlusion, names):
-    """The mesh (placed in occlusion) moved back by the inverse of the motion at occlusion."""
-    t = np.linalg.inv(rigid_transform(motion, occlusion, names))
-    return Mesh(mesh.vertices @ t[:3, :3].T + t[:3, 3], mesh.faces)
+def _inverse_at(motion, occlusion, names):
+    """(4, 4) float64: the inverse of the jaw's motion at the occlusion pose. A lower organ made
+    in occlusion, moved by it, is stored at rest: the motion brings it back at occlusion."""
+    return np.linalg.inv(rigid_transform(motion, occlusion, names))
 
 
-def _cavity_organ(mesh_dent, placement, motion, occlusion, names):
-    """The cavity with its lower half following the jaw, linearised at the occlusion pose."""
-    head = mesh_dent.transformed(placement.matrix("upper"))
-    w = cavity_jaw_weights(mesh_dent.vertices)[:, None]
-    basis = np.zeros((len(names), len(head.vertices), 3))
+def _at_rest(mesh, inverse):
+    """The mesh (placed in occlusion) moved by ``inverse`` (:func:`_inverse_at`)."""
+    return Mesh(mesh.vertices @ inverse[:3, :3].T + inverse[:3, 3], mesh.faces)
+
+
+def _cavity_basis(motion, names, weights):
+    """The cavity's linear motion: each vertex follows ``weights`` of the jaw's rigid motion,
+    linearised at the occlusion pose.
+
+    Returns
+    -------
+    callable, (V, 3) head-frame vertices at occlusion (mm) -> (P, V, 3) mm per SD
+    """
     pivot = np.asarray(motion.pivot, dtype=np.float64)
     index = {n: i for i, n in enumerate(names)}
-    for step in motion.steps:
-        k = index[step.parameter]
-        rate = np.deg2rad(step.degrees_per_sd) * np.asarray(step.axis, dtype=np.float64)
-        # d/da of R(a rate)(x - pivot) + a t at the occlusion pose: rate x (x - pivot) + t.
-        basis[k] = w * (np.cross(rate, head.vertices - pivot) + np.asarray(step.translation_mm_per_sd))
-    rest = head.vertices - np.einsum("k,kvc->vc", np.asarray(occlusion, dtype=np.float64), basis)
-    return Organ(name="mouth_cavity", vertices=rest.astype(np.float32), faces=head.faces.astype(np.int32),
+    w = np.asarray(weights, dtype=np.float64)[:, None]
+
+    def basis_of(vertices):
+        basis = np.zeros((len(names), len(vertices), 3))
+        for step in motion.steps:
+            rate = np.deg2rad(step.degrees_per_sd) * np.asarray(step.axis, dtype=np.float64)
+            # d/da of R(a rate)(x - pivot) + a t at the occlusion pose: rate x (x - pivot) + t.
+            basis[index[step.parameter]] = w * (np.cross(rate, vertices - pivot)
+                                                + np.asarray(step.translation_mm_per_sd, dtype=np.float64))
+        return basis
+
+    return basis_of
+
+
+def _cavity_organ(head, faces, basis, occlusion):
+    """The cavity organ from its vertices at the occlusion pose and their motion per SD."""
+    rest = head - np.einsum("k,kvc->vc", np.asarray(occlusion, dtype=np.float64), basis)
+    return Organ(name="mouth_cavity", vertices=rest.astype(np.float32), faces=np.asarray(faces).astype(np.int32),
                  motion=LinearMotion(basis=basis.astype(np.float32)), colour=COLOURS["mouth_cavity"])
 
 
-def _organs(placement, motion, occlusion, names, generic):
-    m, m_low = placement.matrix("upper"), placement.matrix("lower")
+def _teeth(placement, motion, inverse, generic):
+    """The two arches' crowns in the head frame (what the clearance is checked on)."""
     fixed = RigidMotion(pivot=np.zeros(3), steps=[])
-    upper, lower = generic["upper"], generic["lower"]
-    organs = [
-        _mesh_organ("upper_teeth", upper.teeth.transformed(m), fixed),
-        _mesh_organ("lower_teeth", _at_rest(lower.teeth.transformed(m_low), motion, occlusion, names), motion),
-        _mesh_organ("upper_gums", upper.gums.transformed(m), fixed),
-        _mesh_organ("lower_gums", _at_rest(lower.gums.transformed(m_low), motion, occlusion, names), motion),
-        _mesh_organ("tongue", _at_rest(generic["tongue"].transformed(m_low), motion, occlusion, names), motion),
-        _cavity_organ(generic["cavity"], placement, motion, occlusion, names),
-    ]
-    return organs
+    return [_mesh_organ("upper_teeth", generic["upper"].teeth.transformed(placement.matrix("upper")), fixed),
+            _mesh_organ("lower_teeth", _at_rest(generic["lower"].teeth.transformed(placement.matrix("lower")),
+                                                inverse), motion)]
 
 
-def build_organs(face, jaw, *, occlusion=None, margin=MARGIN_MM, rounds=3, where="package", steps=13):
+def _soft_organs(placement, motion, inverse, generic):
+    """The gums and the tongue in the head frame."""
+    fixed = RigidMotion(pivot=np.zeros(3), steps=[])
+    m, m_low = placement.matrix("upper"), placement.matrix("lower")
+    return [_mesh_organ("upper_gums", generic["upper"].gums.transformed(m), fixed),
+            _mesh_organ("lower_gums", _at_rest(generic["lower"].gums.transformed(m_low), inverse), motion),
+            _mesh_organ("tongue", _at_rest(generic["tongue"].transformed(m_low), inverse), motion)]
+
+
+def build_organs(face, jaw, *, occlusion=None, interior=None, margin=MARGIN_MM, rounds=3, where="package", steps=13):
     """Fit the generic organs into a speaker (module docstring).
 
     Parameters
     ----------
-    face : FaceModel
+    face : FaceModel, the face the organs go into (without its own mouth inside, when it had one)
     jaw : JawEstimate, the jaw's rotation and advance per SD (estimated, or the phantom's truth)
-    occlusion : (P,) float array, optional, the pose where the teeth meet (default alpha = 0)
-    margin : float, mm the teeth keep behind the lips over the sweep
+    occlusion : (P,) float array, optional, the pose where the teeth meet, SD units (default
+        alpha = 0)
+    interior : dict, optional, the mouth's inside (:func:`conformation.organs.fitting.mouth_interior`)
+        as measured on the face *before* its own mouth inside was removed: the room the crowns
+        get up and down is the air between that inside's roof and floor. None: measured here,
+        on ``face``
+    margin : float, mm the teeth keep behind the lips over the sweep (and the cavity behind
+        the face's front limit, :mod:`conformation.organs.cavity`)
     rounds : int, placement rounds (each moves the arches along z by the clearance's excess)
     where : str, named in errors
     steps : int, values per parameter in the sweep
@@ -157,6 +195,11 @@ def build_organs(face, jaw, *, occlusion=None, margin=MARGIN_MM, rounds=3, where
     Returns
     -------
     OrganBuild
+
+    Raises
+    ------
+    OrganFitError
+        The landmarks cannot place the teeth (:func:`conformation.organs.fitting.mouth_of`).
     """
     names = face.parameter_names
     occlusion = np.zeros(len(names)) if occlusion is None else np.asarray(occlusion, dtype=np.float64)
@@ -164,10 +207,12 @@ def build_organs(face, jaw, *, occlusion=None, margin=MARGIN_MM, rounds=3, where
     jaw_max = face.parameters[open_index].max if open_index is not None else 3.0
     motion = jaw_motion(jaw, names, occlusion=None if open_index is None else float(occlusion[open_index]),
                         upper=jaw_max)
+    inverse = _inverse_at(motion, occlusion, names)
     rest_face = face.at(occlusion)
     mouth = mouth_of(rest_face, face.landmarks, where=where)
     placement = Placement.of(mouth)
-    interior = mouth_interior(rest_face, face.faces, mouth)
+    if interior is None:
+        interior = mouth_interior(rest_face, face.faces, mouth)
     if interior is not None:
         # Start just behind the lips' inner surface; crowns no taller than the mouth's inside.
         placement = replace(placement, origin=placement.origin + [0.0, 0.0, interior["inner_z"] - margin
@@ -179,20 +224,37 @@ def build_organs(face, jaw, *, occlusion=None, margin=MARGIN_MM, rounds=3, where
     floor = {} if open_index is None else {"jaw_open": float(occlusion[open_index])}
     alphas = np.concatenate([sweep_alphas(face.parameters, steps=steps, floor=floor, corners=CORNERS), occlusion[None]])
     z_min = float(mouth.stomion[2] - 60.0 * placement.scale)
+    # The face at the sweep's poses, once: the rounds move only the teeth (a few mm; the
+    # reach covers them).
+    sweep = FaceSweep.around(face.mean, face.basis, face.faces, alphas,
+                             _teeth(placement, motion, inverse, generic)
+                             + _soft_organs(placement, motion, inverse, generic)[:2], reach=SWEEP_REACH_MM)
     history = []
     for _ in range(rounds):
-        organs = _organs(placement, motion, occlusion, names, generic)
-        teeth = [o for o in organs if o.name.endswith("_teeth")]
-        clear = sweep_clearance(face.mean, face.basis, face.faces, names, teeth, alphas, z_min=z_min)
+        teeth = _teeth(placement, motion, inverse, generic)
+        clear = sweep.clearance(teeth, names, z_min=z_min)
         history.append(float(clear.minimum_mm) if np.isfinite(clear.minimum_mm) else None)
         if not np.isfinite(clear.minimum_mm) or abs(clear.minimum_mm - margin) < 0.05:
             break
         placement = placement.shifted(clear.minimum_mm - margin)
-    organs = _organs(placement, motion, occlusion, names, generic)
-    teeth = [o for o in organs if o.name.endswith("_teeth")]
-    clear = sweep_clearance(face.mean, face.basis, face.faces, names, teeth, alphas, z_min=z_min)
-    gums = [o for o in organs if o.name.endswith("_gums")]
-    gum_clear = sweep_clearance(face.mean, face.basis, face.faces, names, gums, alphas, z_min=z_min)
+    teeth = _teeth(placement, motion, inverse, generic)
+    clear = sweep.clearance(teeth, names, z_min=z_min)
+    soft = _soft_organs(placement, motion, inverse, generic)
+    gum_clear = sweep.clearance(soft[:2], names, z_min=z_min)
+    # The cavity pressed back behind the face's front limit at the occlusion pose and along the
+    # jaw's range (its front then follows the face), and checked over every parameter's range.
+    mesh = generic["cavity"]
+    head = mesh.transformed(placement.matrix("upper"))
+    front_z_min = float(mouth.stomion[2] - FRONT_DEPTH * mouth.width)
+    as_organ = [_mesh_organ("mouth_cavity", head, RigidMotion(pivot=np.zeros(3), steps=[]))]
+    jaw_poses = np.repeat(occlusion[None], CAVITY_STEPS, axis=0)
+    if open_index is not None:
+        jaw_poses[:, open_index] = np.linspace(occlusion[open_index], jaw_max, CAVITY_STEPS)
+    pushed, basis, before, after = pressed_back(
+        head.vertices, _cavity_basis(motion, names, cavity_jaw_weights(mesh.vertices)),
+        FaceSweep.around(face.mean, face.basis, face.faces, jaw_poses, as_organ, reach=SWEEP_REACH_MM),
+        occlusion=occlusion, margin=CAVITY_MARGIN_MM, z_min=front_z_min)
+    organs = [teeth[0], teeth[1], soft[0], soft[1], soft[2], _cavity_organ(pushed, head.faces, basis, occlusion)]
     # The whole box [-3, 3]^P as well, jaw_open below occlusion included (the face closing past
     # the teeth: no pose a jaw takes, reported for what it is).
     box = sweep_clearance(face.mean, face.basis, face.faces, names, teeth, sweep_alphas(face.parameters, steps=steps),
@@ -208,6 +270,8 @@ def build_organs(face, jaw, *, occlusion=None, margin=MARGIN_MM, rounds=3, where
         "clearance": clear.to_dict(),
         "gum_clearance": gum_clear.to_dict(),
         "clearance_whole_box": box.to_dict(),
+        "cavity_front": {"generic_in_front_mm": before, "in_front_mm": after, "poses": int(len(jaw_poses)),
+                         "follows_face_within_mm": FOLLOW_MM},
         "occlusion_alpha": [float(a) for a in occlusion],
         "margin_mm": float(margin),
         "organs": [{"name": o.name, "vertices": int(len(o.vertices)), "faces": int(len(o.faces)),
@@ -283,7 +347,9 @@ def replace_mouth_inside(face, jaw, *, occlusion, keep=(), where="package"):
     lips = mouth_interior(rest, face.faces, mouth)
     if lips is not None:
         inside = hidden_inside_faces(rest, face.faces, mouth, behind=lips["inner_z"] - 2.0, keep=keep)
-    built = build_organs(replace(face, faces=np.asarray(face.faces)[~inside]), jaw, occlusion=occlusion, where=where)
+    # The room the crowns get is measured before the inside goes (its roof and floor bound it).
+    built = build_organs(replace(face, faces=np.asarray(face.faces)[~inside]), jaw, occlusion=occlusion,
+                         interior=lips, where=where)
     built.mouth_inside = inside
     built.report["mouth_inside_faces_dropped"] = int(inside.sum())
     return built

@@ -22,7 +22,8 @@ from itertools import product
 
 import numpy as np
 
-__all__ = ["Clearance", "column_clearance", "line_crossings", "ray_distance", "sweep_alphas", "sweep_clearance"]
+__all__ = ["Clearance", "FaceSweep", "box_corners", "column_clearance", "line_crossings", "ray_distance", "sweep_alphas",
+           "sweep_clearance"]
 
 CELL_MM = 2.0
 
@@ -142,20 +143,54 @@ def ray_distance(vertices, faces, origin, direction):
     return float(t[hit].min()) if hit.any() else np.inf
 
 
-def sweep_alphas(parameters, *, steps=13, corners=True, floor=None):
-    """The poses a clearance sweep visits: each parameter alone over its range, every corner.
+#: Above this many parameters the corners of the box are sampled, not all visited (2^P grows
+#: without bound): ``CORNER_SAMPLES`` corners drawn with a fixed seed.
+MAX_ALL_CORNERS = 8
+CORNER_SAMPLES = 256
+CORNER_SEED = 20240612
+
+
+def box_corners(lo, hi):
+    """Corners of the box ``[lo, hi]``: all ``2^P`` for ``P <= MAX_ALL_CORNERS``, else
+    ``CORNER_SAMPLES`` distinct ones drawn with the seed ``CORNER_SEED`` (the same every call).
 
     Parameters
     ----------
-    parameters : list of runtime.package.Parameter (ranges clipped to [-3, 3])
+    lo, hi : (P,) float arrays
+
+    Returns
+    -------
+    (C, P) float64, each row taking every coordinate from ``lo`` or ``hi``
+    """
+    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    n = len(lo)
+    if n <= MAX_ALL_CORNERS:
+        bits = np.array(list(product((0, 1), repeat=n)), dtype=bool).reshape(-1, n)
+    else:
+        rng = np.random.default_rng(CORNER_SEED)
+        bits = np.unique(rng.integers(0, 2, size=(CORNER_SAMPLES, n)).astype(bool), axis=0)
+        while len(bits) < CORNER_SAMPLES:                # duplicates are rare above 8 parameters
+            more = rng.integers(0, 2, size=(CORNER_SAMPLES - len(bits), n)).astype(bool)
+            bits = np.unique(np.concatenate([bits, more]), axis=0)
+    return np.where(bits, hi, lo)
+
+
+def sweep_alphas(parameters, *, steps=13, corners=True, floor=None):
+    """The poses a clearance sweep visits: alpha = 0, each parameter alone over its range, and
+    the corners of the box (:func:`box_corners`: every one up to 8 parameters, 256 seeded ones
+    beyond).
+
+    Parameters
+    ----------
+    parameters : list of runtime.package.Parameter (ranges clipped to [-3, 3], SD units)
     steps : int, values per parameter on its own
-    corners : bool, also every corner of the box (2^P poses)
+    corners : bool, also the corners of the box
     floor : dict, optional, parameter name -> lowest value visited (jaw_open: the occlusion
         pose, which the jaw never closes past)
 
     Returns
     -------
-    (N, P) float64
+    (N, P) float64, SD units; N = 1 + P steps (+ the corners)
     """
     floor = floor or {}
     lo = np.array([max(p.min, -3.0, floor.get(p.name, -np.inf)) for p in parameters])
@@ -167,7 +202,7 @@ def sweep_alphas(parameters, *, steps=13, corners=True, floor=None):
             alpha[k] = value
             out.append(alpha)
     if corners:
-        out += [np.where(np.array(c, bool), hi, lo) for c in product((0, 1), repeat=len(parameters))]
+        out += list(box_corners(lo, hi))
     return np.array(out)
 
 
@@ -201,15 +236,92 @@ def _finite(value):
     return float(value) if np.isfinite(value) else None
 
 
+class FaceSweep:
+    """The face near the mouth at every pose of a sweep, computed once for many clearance checks.
+
+    The placement rounds of :func:`conformation.organs.build.build_organs` check the teeth
+    against the same face poses each round; only the teeth move. The faces kept are those whose
+    vertices all lie within ``reach`` mm of the box ``[lo, hi]`` at alpha = 0 (the face moves
+    less than that near the mouth within the sweep's poses).
+
+    Parameters
+    ----------
+    mean : (V, 3), basis : (P, V, 3), faces : (F, 3), the face model (mm, mm per SD)
+    alphas : (N, P) float array, the poses (:func:`sweep_alphas`), SD units
+    lo, hi : (3,) float arrays, mm, the box the organs checked lie in
+    reach : float, mm
+
+    Attributes
+    ----------
+    alphas : (N, P) float64
+    faces : (F', 3) int64, the kept faces, indexing ``mean``, ``basis`` and ``posed``' vertices
+    mean : (V', 3) float64, basis : (P, V', 3) float64, the kept vertices' M and A (mm, mm per SD)
+    posed : (N, V', 3) float64, the kept vertices at each pose, mm
+    """
+
+    def __init__(self, mean, basis, faces, alphas, *, lo=-np.inf, hi=np.inf, reach=40.0):
+        mean = np.asarray(mean, dtype=np.float64)
+        basis = np.asarray(basis, dtype=np.float64)
+        faces = np.asarray(faces)
+        lo, hi = np.asarray(lo, dtype=np.float64) - reach, np.asarray(hi, dtype=np.float64) + reach
+        near = np.all((mean >= lo) & (mean <= hi), axis=1)
+        faces = faces[near[faces].all(axis=1)]
+        used = np.unique(faces)
+        index = np.zeros(len(mean), dtype=np.int64)
+        index[used] = np.arange(len(used))
+        self.alphas = np.asarray(alphas, dtype=np.float64).reshape(-1, basis.shape[0])
+        self.faces = index[faces]
+        self.mean, self.basis = mean[used], basis[:, used]
+        self.posed = self.mean[None] + np.einsum("nk,kvc->nvc", self.alphas, self.basis)
+
+    @classmethod
+    def around(cls, mean, basis, faces, alphas, organs, *, reach=40.0):
+        """The sweep around the organs' rest vertices' box (``reach`` mm beyond it)."""
+        rest = np.concatenate([np.asarray(o.vertices, dtype=np.float64) for o in organs])
+        return cls(mean, basis, faces, alphas, lo=rest.min(axis=0), hi=rest.max(axis=0), reach=reach)
+
+    def clearance(self, organs, parameter_names, *, z_min=-np.inf):
+        """The smallest clearance of the organs' points over the poses (face and organs posed
+        at each alpha; :func:`column_clearance`).
+
+        Parameters
+        ----------
+        organs : list of runtime.package.Organ, the ones to check (the teeth, the gums)
+        parameter_names : sequence of str
+        z_min : float, mm, inner surfaces behind this z are ignored
+
+        Returns
+        -------
+        Clearance
+        """
+        from runtime.organs import organ_vertices
+
+        best = {o.name: np.inf for o in organs}
+        worst = (np.inf, np.zeros(self.alphas.shape[1]), organs[0].name)
+        for alpha, face in zip(self.alphas, self.posed):
+            points = [organ_vertices(o, alpha, parameter_names) for o in organs]
+            sizes = np.cumsum([0] + [len(p) for p in points])
+            clear = column_clearance(np.concatenate(points), face, self.faces, z_min=z_min)
+            for k, organ in enumerate(organs):
+                value = float(clear[sizes[k]:sizes[k + 1]].min())
+                best[organ.name] = min(best[organ.name], value)
+                if value < worst[0]:
+                    worst = (value, alpha.copy(), organ.name)
+        return Clearance(minimum_mm=worst[0], alpha=worst[1], organ=worst[2], poses=len(self.alphas),
+                         per_organ_mm=best)
+
+
 def sweep_clearance(mean, basis, faces, parameter_names, organs, alphas, *, z_min=-np.inf, reach=40.0):
     """The smallest clearance of the organs' points over poses (face and organs at each alpha).
+
+    One check; :class:`FaceSweep` keeps the posed face for several.
 
     Parameters
     ----------
     mean : (V, 3), basis : (P, V, 3), faces : (F, 3), the face model (mm)
     parameter_names : sequence of str
     organs : list of runtime.package.Organ, the ones to check (the teeth)
-    alphas : (N, P) float array, the poses (:func:`sweep_alphas`)
+    alphas : (N, P) float array, the poses (:func:`sweep_alphas`), SD units
     z_min : float, inner surfaces behind this z are ignored
     reach : float, mm: only face triangles this close to the organs' box at alpha = 0 are
         looked at (the face moves less than this within the sweep's poses near the mouth)
@@ -218,29 +330,5 @@ def sweep_clearance(mean, basis, faces, parameter_names, organs, alphas, *, z_mi
     -------
     Clearance
     """
-    from runtime.organs import organ_vertices
-
-    mean = np.asarray(mean, dtype=np.float64)
-    basis = np.asarray(basis, dtype=np.float64)
-    faces = np.asarray(faces)
-    rest = np.concatenate([np.asarray(o.vertices, dtype=np.float64) for o in organs])
-    lo, hi = rest.min(axis=0) - reach, rest.max(axis=0) + reach
-    near = np.all((mean >= lo) & (mean <= hi), axis=1)
-    faces = faces[near[faces].all(axis=1)]
-    used = np.unique(faces)
-    index = np.zeros(len(mean), dtype=np.int64)
-    index[used] = np.arange(len(used))
-    faces, mean, basis = index[faces], mean[used], basis[:, used]
-    best = {o.name: np.inf for o in organs}
-    worst = (np.inf, np.zeros(basis.shape[0]), organs[0].name)
-    for alpha in np.asarray(alphas, dtype=np.float64):
-        face = mean + np.einsum("k,kvc->vc", alpha, basis)
-        points = [organ_vertices(o, alpha, parameter_names) for o in organs]
-        sizes = np.cumsum([0] + [len(p) for p in points])
-        clear = column_clearance(np.concatenate(points), face, faces, z_min=z_min)
-        for k, organ in enumerate(organs):
-            value = float(clear[sizes[k]:sizes[k + 1]].min())
-            best[organ.name] = min(best[organ.name], value)
-            if value < worst[0]:
-                worst = (value, alpha.copy(), organ.name)
-    return Clearance(minimum_mm=worst[0], alpha=worst[1], organ=worst[2], poses=len(alphas), per_organ_mm=best)
+    return FaceSweep.around(mean, basis, faces, alphas, organs, reach=reach).clearance(organs, parameter_names,
+                                                                                       z_min=z_min)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from conformation.organs.fitting import OrganFitError
 from runtime.package import RigidMotion, RigidStep
 
 __all__ = ["JawEstimate", "estimate_jaw", "jaw_from_model", "jaw_motion", "rotation_fit"]
@@ -104,13 +105,13 @@ def estimate_jaw(points, open_column, advance_column=None, *, max_rounds=10, cut
 
     Raises
     ------
-    ValueError
+    conformation.organs.fitting.OrganFitError
         Too few points, or a motion that is no rotation (omega zero).
     """
     p = np.asarray(points, dtype=np.float64)
     d = np.asarray(open_column, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3 or d.shape != p.shape or len(p) < 4:
-        raise ValueError(f"jaw fit: expected (N, 3) points and column with N >= 4, found {p.shape} and {d.shape}")
+        raise OrganFitError(f"jaw fit: expected (N, 3) points and column with N >= 4, found {p.shape} and {d.shape}")
     keep = np.ones(len(p), bool)
     for _ in range(max_rounds):
         omega, v, residual = rotation_fit(p[keep], d[keep])
@@ -122,7 +123,7 @@ def estimate_jaw(points, open_column, advance_column=None, *, max_rounds=10, cut
     omega, v, residual = rotation_fit(p[keep], d[keep])
     rate = float(np.linalg.norm(omega))
     if rate < 1e-9:
-        raise ValueError("jaw fit: the jaw and chin points do not rotate along jaw_open")
+        raise OrganFitError("jaw fit: the jaw and chin points do not rotate along jaw_open")
     axis = omega / rate
     # Left-right axes point to the subject's left (+x): a right-handed turn then opens the jaw
     # for a chin in front of and below the axis; the sign of the rate follows.
@@ -189,15 +190,15 @@ def jaw_from_model(model, groups, *, groups_used=("jaw", "chin")):
 
     Raises
     ------
-    ValueError
+    conformation.organs.fitting.OrganFitError
         No jaw_open in the model, or fewer than 4 jaw and chin points.
     """
     if "jaw_open" not in model.names:
-        raise ValueError(f"jaw fit: the model has no jaw_open (it has {', '.join(model.names)})")
+        raise OrganFitError(f"jaw fit: the model has no jaw_open (it has {', '.join(model.names)})")
     members = set().union(*(set(groups.get(g, ())) for g in groups_used))
     idx = [i for i, label in enumerate(model.labels) if label in members]
     if len(idx) < 4:
-        raise ValueError(f"jaw fit: expected at least 4 points in groups {list(groups_used)}, found {len(idx)}")
+        raise OrganFitError(f"jaw fit: expected at least 4 points in groups {list(groups_used)}, found {len(idx)}")
     k_open = model.names.index("jaw_open")
     points = np.asarray(model.mean, dtype=np.float64)[idx]
     column = np.asarray(model.columns[k_open], dtype=np.float64)[idx]

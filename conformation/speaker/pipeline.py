@@ -100,11 +100,11 @@ def _add_organs(package, model, session, summary):
     """The speech organs, fitted after M and A exist (a session without jaw points or mouth
     landmarks gets none, and a note says why)."""
     from conformation.organs.build import organs_for_build
-    from runtime.errors import InputError
+    from conformation.organs.fitting import OrganFitError
 
     try:
         built = organs_for_build(package, model, session.groups, model.scores[session.neutral], where=str(session.root))
-    except (ValueError, InputError) as error:
+    except OrganFitError as error:
         summary["notes"] = list(summary.get("notes", [])) + [f"no organs: {error}"]
         return
     if built.mouth_inside is not None and built.mouth_inside.any():

@@ -93,6 +93,20 @@ def test_sweep_alphas_visits_each_parameter_over_its_range_and_the_floor():
     assert len(alphas) == 1 + 3 * 5 + 8
 
 
+def test_box_corners_are_all_up_to_8_parameters_then_256_seeded_ones():
+    from conformation.organs.clearance import box_corners
+
+    every = box_corners(-np.ones(8), np.ones(8))
+    assert every.shape == (256, 8) and len(np.unique(every, axis=0)) == 256
+    lo, hi = -np.arange(1.0, 11.0), np.arange(1.0, 11.0)
+    some = box_corners(lo, hi)
+    assert some.shape == (256, 10) and len(np.unique(some, axis=0)) == 256
+    assert np.all((some == lo) | (some == hi))
+    np.testing.assert_array_equal(some, box_corners(lo, hi))                # the same every call
+    params = [Parameter(f"p{k}") for k in range(12)]
+    assert len(sweep_alphas(params, steps=3)) == 1 + 12 * 3 + 256
+
+
 def rotation_case(seed=0, n=60, noise=0.02):
     rng = np.random.default_rng(seed)
     points = rng.uniform([-50, -110, -20], [50, -40, 90], size=(n, 3))
@@ -153,16 +167,49 @@ def test_phantom_organs_are_the_six_and_ride_its_true_jaw(phantom_with_organs):
     assert opened[:, 1].mean() < closed_pose[:, 1].mean() - 5.0
 
 
+def nearest_inner_surface(points, face, faces, z_min):
+    """For each point, min (z_s - z_p) over the inner surfaces s (triangles facing backward) on
+    its line along z in front of z_min: by brute force over every triangle, independent of the
+    clearance module's grid (inf where the line meets none)."""
+    tri = face[faces]
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
+    d = np.where(np.abs(d) > 1e-12, d, np.nan)
+    inner = ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])) < 0
+    out = np.full(len(points), np.inf)
+    for i, (x, y, z0) in enumerate(points):
+        w0 = ((b[:, 1] - c[:, 1]) * (x - c[:, 0]) + (c[:, 0] - b[:, 0]) * (y - c[:, 1])) / d
+        w1 = ((c[:, 1] - a[:, 1]) * (x - c[:, 0]) + (a[:, 0] - c[:, 0]) * (y - c[:, 1])) / d
+        w2 = 1.0 - w0 - w1
+        z = w0 * a[:, 2] + w1 * b[:, 2] + w2 * c[:, 2]
+        on = inner & (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (z >= z_min)
+        if on.any():
+            out[i] = float((z[on] - z0).min())
+    return out
+
+
 def test_phantom_teeth_stay_behind_the_lips_over_the_sweep(phantom_with_organs):
     _, package = phantom_with_organs
     report = package.provenance["organs"]
-    teeth = [package.organ("upper_teeth"), package.organ("lower_teeth")]
     stomion = np.array(report["placement"]["stomion_mm"])
-    alphas = sweep_alphas(package.parameters, steps=7, floor={"jaw_open": 0.0}, corners=False)
-    again = sweep_clearance(package.mean, package.basis, package.faces, package.parameter_names, teeth, alphas,
-                            z_min=stomion[2] - 60 * report["placement"]["scale"])
-    assert again.minimum_mm >= 0.0
     assert abs(report["clearance"]["minimum_mm"] - report["margin_mm"]) < 0.1
+    # Known answer, by brute force: every front tooth point keeps the margin behind every inner
+    # surface on its line (a tooth in or through a lip has one behind it: negative), at rest,
+    # open, spread and with the lips apart; and most of them do have a lip in front.
+    names = package.parameter_names
+    z_min = stomion[2] - 60 * report["placement"]["scale"]
+    checked = 0
+    for values in ({}, {"jaw_open": 2.5}, {"lip_round": -3.0}, {"lip_open": 3.0}):
+        alpha = package.alpha_vector(values)
+        face = package.articulate(alpha).astype(np.float64)
+        for name in ("upper_teeth", "lower_teeth"):
+            points = organ_vertices(package.organ(name), alpha, names)
+            front = points[(np.abs(points[:, 0] - stomion[0]) < 10.0)
+                           & (points[:, 2] > np.percentile(points[:, 2], 85))]
+            clearance = nearest_inner_surface(front, face, package.faces, z_min)
+            checked += int(np.isfinite(clearance).sum())
+            assert clearance.min() >= report["margin_mm"] - 0.05, (values, name, clearance.min())
+    assert checked > 50
     # The upper incisal edges at the stomion's height.
     upper = package.organ("upper_teeth").vertices
     front = np.abs(upper[:, 0] - stomion[0]) < 3.0

@@ -69,3 +69,19 @@ def test_a_build_without_jaw_points_gets_no_organs_and_says_why():
     summary = {}
     _add_organs(package, model, session, summary)
     assert package.organs == [] and "no organs: jaw fit: the model has no jaw_open" in summary["notes"][0]
+
+
+def test_a_bug_in_the_organs_is_no_note_but_an_error(monkeypatch):
+    from types import SimpleNamespace
+
+    import conformation.organs.build as organs_build
+    from conformation.speaker.pipeline import _add_organs
+
+    def broken(*args, **kwargs):
+        raise ValueError("operands could not be broadcast together")          # what a bug raises
+
+    monkeypatch.setattr(organs_build, "organs_for_build", broken)
+    session = SimpleNamespace(groups={}, neutral=0, root="sess")
+    model = SimpleNamespace(scores=np.zeros((1, 1)))
+    with pytest.raises(ValueError, match="broadcast"):
+        _add_organs(SimpleNamespace(organs=[]), model, session, {})

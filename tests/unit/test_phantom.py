@@ -310,10 +310,14 @@ def test_phantom_package_round_trips(phantom, tmp_path):
     assert np.array_equal(back.mean, pkg.mean) and np.array_equal(back.faces, pkg.faces)
     assert back.provenance["fit"] == prov["fit"]
     # The package's linear model at alpha follows the phantom's ground truth.
-    # Its faces are the phantom's but for the mouth inside, which its organs replace.
-    kept = [tuple(f) for f in pkg.faces]
-    assert set(kept) <= {tuple(f) for f in phantom.faces} and len(kept) == len(phantom.faces) - \
-        prov["organs"]["mouth_inside_faces_dropped"]
+    # Its faces are the phantom's but for part of its carved mouth inside, which its organs
+    # replace: every face dropped lies wholly on the dark interior chart, every skin face stays.
+    kept = {tuple(f) for f in pkg.faces}
+    assert kept <= {tuple(f) for f in phantom.faces}
+    dropped = np.array([f for f in phantom.faces if tuple(f) not in kept])
+    assert 100 < len(dropped) < phantom.interior[phantom.faces].all(axis=1).sum()
+    assert phantom.interior[dropped].all()
+    assert all(tuple(f) in kept for f in phantom.faces[~phantom.interior[phantom.faces].any(axis=1)])
     truth = phantom.shape(np.array([1.0, 0.5, -0.5, 0.3, 0.2, -1.0]))
     model = back.articulate(np.array([1.0, 0.5, -0.5, 0.3, 0.2, -1.0]))
     assert np.linalg.norm(model - truth, axis=1).max() < 1.0
