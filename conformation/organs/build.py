@@ -3,20 +3,26 @@
 ``build_organs(face, jaw)`` takes the face model (M, A, faces, parameters, landmarks), the jaw's
 rigid motion and the occlusion pose, and returns the organs:
 
-=================  ======================================  =========================
-organ              mesh                                    motion
-=================  ======================================  =========================
-``upper_teeth``    the generic upper crowns                fixed to the skull
-``upper_gums``     their gum band                          fixed to the skull
-``lower_teeth``    the generic lower crowns                the jaw (rigid)
-``lower_gums``     their gum band                          the jaw (rigid)
-``tongue``         resting on the floor of the mouth       the jaw (rigid)
-``mouth_cavity``   an ellipsoid facing inward              linear: its lower half the jaw's
-=================  ======================================  =========================
+=================  ==========================================  =================================
+organ              mesh                                        motion
+=================  ==========================================  =================================
+``upper_teeth``    the generic upper crowns                    fixed to the skull
+``lower_teeth``    the generic lower crowns                    the jaw (rigid)
+``upper_gums``     their gum band                              fixed to the skull
+``lower_gums``     their gum band                              the jaw (rigid)
+``tongue``         resting on the floor of the mouth           the jaw (rigid)
+``mouth_cavity``   an ellipsoid facing inward, its front       linear: its lower half the jaw's,
+                   pressed behind the lips                     its front the face's there
+=================  ==========================================  =================================
 
-The lower organs are made in occlusion and stored so that the jaw motion brings them there at
-the occlusion pose (their rest vertices are the inverse motion of that pose applied). The jaw
-never closes past occlusion: jaw_open is clamped below at the occlusion pose's value.
+The teeth are placed from the landmarks (:mod:`conformation.organs.fitting`), their crowns no
+taller than the mouth's inside (measured before a face's own mouth inside is removed), then
+moved along z until they keep ``margin`` mm behind the lips over a sweep of alpha
+(:mod:`conformation.organs.clearance`). The cavity's front is pressed back behind the face's front
+limit (:mod:`conformation.organs.cavity`). The lower organs are made in occlusion and stored so
+that the jaw motion brings them there at the occlusion pose (their rest vertices are the inverse
+motion of that pose applied). The jaw never closes past occlusion: jaw_open is clamped below at
+the occlusion pose's value.
 """
 
 from __future__ import annotations
@@ -58,13 +64,14 @@ SWEEP_REACH_MM = 40.0
 #: How far the cavity's front keeps behind the face's front limit (mm): close, so that a line
 #: of sight grazing the lips' inner edge still meets it (its front faces away, never drawn).
 CAVITY_MARGIN_MM = 0.3
-#: Values per parameter in the sweep the cavity is pressed back over.
+#: Values of jaw_open (occlusion to its max) the cavity is pressed back over.
 CAVITY_STEPS = 5
 
 
 @dataclass
 class FaceModel:
-    """The face the organs go into: M (V, 3), A (P, V, 3), faces, parameters, landmarks."""
+    """The face the organs go into: M (V, 3) mm, A (P, V, 3) mm per SD, faces (F, 3),
+    parameters (P runtime.package.Parameter), landmarks (name -> vertex index)."""
 
     mean: np.ndarray
     basis: np.ndarray
@@ -82,6 +89,7 @@ class FaceModel:
         return [p.name for p in self.parameters]
 
     def at(self, alpha):
+        """(V, 3) float64, the face at alpha ((P,) SD units), mm."""
         return (np.asarray(self.mean, dtype=np.float64)
                 + np.einsum("k,kvc->vc", np.asarray(alpha, dtype=np.float64), np.asarray(self.basis, dtype=np.float64)))
 
@@ -96,7 +104,9 @@ class OrganBuild:
     placement : Placement
     clearance : Clearance, teeth behind the lips over the sweep
     jaw : JawEstimate
-    report : dict, JSON-serialisable (for the package's provenance)
+    report : dict, JSON-serialisable (for the package's provenance): the jaw, the placement,
+        the clearances, ``cavity_front`` (how far the generic and the fitted cavity stood in
+        front of the face's front limit, mm, over the poses they were pressed back at)
     mouth_inside : (F,) bool or None, faces of the face mesh lining the mouth's inside, which
         the organs replace (:func:`conformation.organs.interior.mouth_inside_faces`)
     """

@@ -7,6 +7,9 @@ The placement is a similarity (no shear) fixed by the face's landmarks at the oc
 - the occlusal plane turned up toward the back by ``TILT_DEG`` about the left-right axis;
 - the upper incisal edges' midpoint at the stomion (``stomion_upper`` / ``stomion_lower`` when
   the package has them, else the mouth corners' height on the line between the labrales);
+- crown height: each arch's crowns are made shorter (``VERTICAL_RANGE``) where the mouth's
+  inside (:func:`mouth_interior`, measured before a face's own mouth inside is removed) leaves
+  less room above or below the stomion than they reach;
 - depth: the arches are moved along z until the smallest clearance of the teeth behind the lips
   over the sweep of alpha (:mod:`conformation.organs.clearance`) is ``margin``. The clearance is
   linear in a shift along z for the fixed upper teeth, nearly so for the lower ones (they turn
@@ -114,6 +117,7 @@ class Placement:
         return out
 
     def shifted(self, dz):
+        """The placement moved ``dz`` mm along z."""
         return replace(self, origin=self.origin + [0.0, 0.0, float(dz)])
 
     @classmethod
@@ -124,6 +128,7 @@ class Placement:
         return cls(origin=origin, scale=scale)
 
     def to_dict(self):
+        """JSON-ready: origin (mm), scale, tilt (degrees), crown-height factors."""
         return {"origin_mm": [float(v) for v in self.origin], "scale": float(self.scale),
                 "tilt_deg": float(self.tilt_deg),
                 "vertical_scale": {k: float(v) for k, v in self.vertical.items()}}

@@ -1,10 +1,11 @@
-"""The tongue and the mouth cavity, in the dentition frame of :mod:`conformation.organs.dentition`.
+"""The tongue and the generic mouth cavity, in the dentition frame of :mod:`conformation.organs.dentition`.
 
 The tongue lies inside the lower arch, its back just below the occlusal plane, its tip behind the
-lower incisors. The mouth cavity is an ellipsoid round the arches whose faces point inward: with
-back faces culled only its far wall is ever drawn, from any side, so whatever part of it lies
-outside the head is never seen, and every line of sight through the open lips ends on it (never
-inside the head). Its lower half rides the jaw (:func:`cavity_jaw_weights`).
+lower incisors. The mouth cavity is an ellipsoid round the arches (``CAVITY``, mm) whose faces
+point inward: with back faces culled only its far wall is ever drawn, so every line of sight
+through the open lips ends on it (never inside the head). The ellipsoid is deeper than any
+mouth; :mod:`conformation.organs.cavity` presses its front back behind the speaker's lips and
+lets that front follow the face. Its lower half rides the jaw (:func:`cavity_jaw_weights`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from conformation.organs.meshes import ellipsoid, loft, smoothstep
 
 __all__ = ["CAVITY", "cavity", "cavity_jaw_weights", "tongue"]
 
-#: Mouth cavity in the dentition frame: centre and radii (mm).
+#: Mouth cavity in the dentition frame: centre and radii (mm), before its front is fitted.
 CAVITY = {"centre": (0.0, -2.0, -14.0), "radii": (34.0, 26.0, 40.0)}
 
 
@@ -49,7 +50,12 @@ def tongue(*, sections=12, segments=12):
 
 
 def cavity(*, segments=20, rings=12):
-    """The mouth cavity: an ellipsoid whose faces point inward (module docstring)."""
+    """The generic mouth cavity: an ellipsoid whose faces point inward (module docstring).
+
+    Returns
+    -------
+    Mesh, inward, dentition frame (mm): segments * rings + 2 vertices
+    """
     return ellipsoid(CAVITY["centre"], CAVITY["radii"], segments=segments, rings=rings).flipped()
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from conformation.organs.clearance import column_clearance, sweep_alphas, sweep_clearance
+from conformation.organs.clearance import column_clearance, sweep_alphas
 from conformation.organs.dentition import LOWER_TEETH, OVERBITE, UPPER_TEETH, arch_point, dentition
 from conformation.organs.jaw import estimate_jaw, rotation_fit
 from conformation.organs.meshes import signed_volume
