@@ -116,7 +116,7 @@ def front_limits(vertices, faces, xs, ys, *, z_min):
     -------
     FrontLimits
     """
-    from conformation.organs.clearance import _pairs
+    from conformation.organs.clearance import _pairs, projected_hits
 
     xs, ys = np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
     gx, gy = np.meshgrid(xs, ys)
@@ -134,15 +134,8 @@ def front_limits(vertices, faces, xs, ys, *, z_min):
         tri, lo, hi = tri[keep], lo[keep], hi[keep]
         ni, ti = _pairs(nodes, lo[:, :2], hi[:, :2], float(min(xs[1] - xs[0], ys[1] - ys[0])))
         a, b, c = tri[ti, 0], tri[ti, 1], tri[ti, 2]
-        p = nodes[ni]
-        d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
-        ok = np.abs(d) > 1e-12
-        d = np.where(ok, d, 1.0)
-        w0 = ((b[:, 1] - c[:, 1]) * (p[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (p[:, 1] - c[:, 1])) / d
-        w1 = ((c[:, 1] - a[:, 1]) * (p[:, 0] - c[:, 0]) + (a[:, 0] - c[:, 0]) * (p[:, 1] - c[:, 1])) / d
-        w2 = 1.0 - w0 - w1
-        z = w0 * a[:, 2] + w1 * b[:, 2] + w2 * c[:, 2]
-        hit = ok & (w0 >= 0) & (w1 >= 0) & (w2 >= 0) & (z >= z_min)
+        inside, z, w = projected_hits(nodes[ni], tri[ti])
+        hit = inside & (z >= z_min)
         normal_z = ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
         # Skin facing forward first; an inner surface counts only behind it (a line that meets
         # an inner surface first came in through a hole the mouth's inside left: an opening).
@@ -154,7 +147,7 @@ def front_limits(vertices, faces, xs, ys, *, z_min):
         pair = best[found]
         z_out[found] = z[pair]
         corners[found] = faces[keep[ti[pair]]]
-        weights[found] = np.stack([w0[pair], w1[pair], w2[pair]], axis=1)
+        weights[found] = w[pair]
     shape = (len(ys), len(xs))
     source = _fill_openings(z_out.reshape(shape))
     flat = source.ravel()

@@ -28,6 +28,31 @@ __all__ = ["Clearance", "FaceSweep", "box_corners", "column_clearance", "line_cr
 CELL_MM = 2.0
 
 
+def projected_hits(points, triangles):
+    """Where points' (x, y) fall in triangles projected along z, and the triangles' z there.
+
+    Parameters
+    ----------
+    points : (N, 3) float64
+    triangles : (N, 3, 3) float64, one triangle per point (corners a, b, c)
+
+    Returns
+    -------
+    inside : (N,) bool, the point's (x, y) lies in its (non-degenerate) triangle
+    z : (N,) float64, the triangle's plane at that (x, y), mm
+    weights : (N, 3) float64, barycentric weights of a, b, c
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
+    ok = np.abs(d) > 1e-12
+    d = np.where(ok, d, 1.0)
+    w0 = ((b[:, 1] - c[:, 1]) * (points[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (points[:, 1] - c[:, 1])) / d
+    w1 = ((c[:, 1] - a[:, 1]) * (points[:, 0] - c[:, 0]) + (a[:, 0] - c[:, 0]) * (points[:, 1] - c[:, 1])) / d
+    w2 = 1.0 - w0 - w1
+    inside = ok & (w0 >= 0) & (w1 >= 0) & (w2 >= 0)
+    return inside, w0 * a[:, 2] + w1 * b[:, 2] + w2 * c[:, 2], np.stack([w0, w1, w2], axis=1)
+
+
 def _pairs(points_xy, tri_lo, tri_hi, cell):
     """(point index, triangle index) pairs whose grid cells meet (a superset of containment)."""
     origin = np.minimum(points_xy.min(axis=0), tri_lo.min(axis=0)) - cell
@@ -84,17 +109,8 @@ def column_clearance(points, vertices, faces, *, z_min=-np.inf, cell=CELL_MM):
         return out
     tri, lo, hi = tri[keep], lo[keep], hi[keep]
     pi, ti = _pairs(points[:, :2], lo[:, :2], hi[:, :2], cell)
-    a, b, c = tri[ti, 0], tri[ti, 1], tri[ti, 2]
     p = points[pi]
-    # Barycentric coordinates of p's (x, y) in the projected triangle.
-    d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
-    ok = np.abs(d) > 1e-12
-    d = np.where(ok, d, 1.0)
-    w0 = ((b[:, 1] - c[:, 1]) * (p[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (p[:, 1] - c[:, 1])) / d
-    w1 = ((c[:, 1] - a[:, 1]) * (p[:, 0] - c[:, 0]) + (a[:, 0] - c[:, 0]) * (p[:, 1] - c[:, 1])) / d
-    w2 = 1.0 - w0 - w1
-    inside = ok & (w0 >= 0) & (w1 >= 0) & (w2 >= 0)
-    z = w0 * a[:, 2] + w1 * b[:, 2] + w2 * c[:, 2]
+    inside, z, _ = projected_hits(p, tri[ti])
     inside &= z >= z_min
     np.minimum.at(out, pi[inside], z[inside] - p[inside, 2])
     return out
