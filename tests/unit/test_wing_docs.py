@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2] / "conformation"
-WINGS = sorted(p.parent for p in ROOT.glob("*/__init__.py") if p.parent.name != "organs")
+WINGS = sorted(p.parent for p in ROOT.glob("*/__init__.py"))
 
 
 @pytest.mark.parametrize("wing", WINGS, ids=[w.name for w in WINGS])
