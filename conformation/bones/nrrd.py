@@ -68,7 +68,7 @@ def read_nrrd(path, *, quiet=True):
             fields[k] = v.strip()
             if k in ("data file", "datafile") and v.strip().upper().startswith("LIST"):
                 list_files = []
-    dim = int(fields.get("dimension", "0"))
+    dim = _whole(fields, ("dimension",), path)
     if dim != 3:
         raise VolumeError(f"{path}: field 'dimension': expected 3, found {dim}")
     size = [int(round(v)) for v in _floats(fields.get("sizes", ""), 3, path, "sizes")]
@@ -103,8 +103,8 @@ def read_nrrd(path, *, quiet=True):
         raise VolumeError(f"{path}: no 'spacings' or 'space directions': the voxel size in mm "
                           f"is unknown")
     space = _NRRD_SPACES.get(fields.get("space", "").lower())
-    byte_skip = int(fields.get("byte skip", fields.get("byteskip", "0")))
-    line_skip = int(fields.get("line skip", fields.get("lineskip", "0")))
+    byte_skip = _whole(fields, ("byte skip", "byteskip"), path)
+    line_skip = _whole(fields, ("line skip", "lineskip"), path)
     total = size[0] * size[1] * size[2]
     data_file = fields.get("data file", fields.get("datafile"))
     if data_file is None:
@@ -184,3 +184,14 @@ def write_nrrd(path, volume, *, dtype="int16"):
         with open(tmp, "wb") as fh:
             fh.write(header)
             fh.write(gzip.compress(payload, compresslevel=6))
+
+
+def _whole(fields, names, path):
+    """The integer header field called any of ``names`` (0 when absent); VolumeError otherwise."""
+    for name in names:
+        if name in fields:
+            try:
+                return int(fields[name])
+            except ValueError:
+                raise VolumeError(f"{path}: field {name!r}: expected an integer, found {fields[name]!r}") from None
+    return 0

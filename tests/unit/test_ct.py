@@ -97,6 +97,12 @@ def test_nrrd_header_errors(tmp_path):
     p.write_bytes(b"P6\n")
     with pytest.raises(VolumeError, match="NRRD000"):
         read_nrrd(p)
+    p.write_text("NRRD0004\ndimension: three\nsizes: 2 2 2\n\n")
+    with pytest.raises(VolumeError, match="'dimension': expected an integer, found 'three'"):
+        read_nrrd(p)
+    p.write_text("NRRD0004\ndimension: 3\nsizes: 2 2 2\nspacings: 1 1 1\ntype: short\nbyte skip: -x\n\n")
+    with pytest.raises(VolumeError, match="'byte skip': expected an integer"):
+        read_nrrd(p)
 
 
 # ----------------------------------------------------------------------------- MetaImage
