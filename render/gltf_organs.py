@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from runtime.model import vertex_normals
-from runtime.organs import rigid_transform
+from runtime.organs import rigid_transform, step_indices
 from runtime.package import LinearMotion
 
 __all__ = ["add_organ_animation", "add_organ_nodes", "matrix_quaternion"]
@@ -67,6 +67,25 @@ def _trs(matrix):
             "rotation": [float(v) for v in matrix_quaternion(matrix[:3, :3])]}
 
 
+def rigid_motion_extras(motion, names):
+    """A rigid organ's motion as JSON for a glTF node's ``extras`` (metres), so a client that sets
+    the morph weights itself (the live viewer) can move the node as
+    :func:`runtime.organs.rigid_transform` does.
+
+    ``{"pivot": [x, y, z], "steps": [{"weight": k, "axis": [x, y, z], "degreesPerSd": d,
+    "translationPerSd": [x, y, z], "range": [lo, hi] or null}, ...]}``: ``k`` indexes the morph
+    weights (the package's parameter order); steps compose in order, each rotation about the
+    pivot applied after the ones before it, then the summed translations.
+    """
+    steps = []
+    for step, k in zip(motion.steps, step_indices(motion, names)):
+        steps.append({"weight": int(k), "axis": [float(v) for v in step.axis],
+                      "degreesPerSd": float(step.degrees_per_sd),
+                      "translationPerSd": [float(v) * MM_TO_M for v in step.translation_mm_per_sd],
+                      "range": None if step.range is None else [float(v) for v in step.range]})
+    return {"pivot": [float(v) * MM_TO_M for v in motion.pivot], "steps": steps}
+
+
 def add_organ_nodes(b, doc, package, *, png, parent=0):
     """Append the organs' meshes, materials and nodes (children of node ``parent``).
 
@@ -112,6 +131,7 @@ def add_organ_nodes(b, doc, package, *, png, parent=0):
             mesh["extras"] = {"targetNames": list(names)}
         else:
             node.update(_trs(rigid_transform(organ.motion, np.zeros(len(names)), names)))
+            node["extras"] = {"rigidMotion": rigid_motion_extras(organ.motion, names)}
         doc["meshes"].append(mesh)
         doc["nodes"].append(node)
         nodes[organ.name] = len(doc["nodes"]) - 1

@@ -133,10 +133,25 @@ def test_viewer_follows_a_publisher_and_opens_the_mouth(tmp_path):
             return closed, opened, shots
 
     closed, opened, shots = asyncio.run(main())
+    assert {"upper_teeth", "lower_teeth"} <= set(closed["organs"])
     assert closed["influences"] == [0.0] * 6 and closed["state"] == "live"
     # The mesh's morph weight read back from the page follows the publisher.
     assert opened["influences"][0] == 2.0 and opened["influences"][1:] == [0.0] * 5
     assert opened["weights"] == opened["influences"] and opened["missed"] == 0
+    # The lower teeth ride the jaw as the numpy reference moves them; the upper teeth stay.
+    from render.gltf_organs import MM_TO_M, matrix_quaternion
+    from runtime.organs import rigid_transform
+
+    for state, jaw in ((closed, 0.0), (opened, 2.0)):
+        for organ in (o for o in package.organs if o.name in ("upper_teeth", "lower_teeth")):
+            alpha = np.zeros(len(package.parameter_names))
+            alpha[package.parameter_names.index("jaw_open")] = jaw
+            m = rigid_transform(organ.motion, alpha, package.parameter_names)
+            pose = np.asarray(state["organs"][organ.name])
+            np.testing.assert_allclose(pose[:3], m[:3, 3] * MM_TO_M, atol=1e-6)
+            q = matrix_quaternion(m[:3, :3])
+            assert min(np.abs(pose[3:] - q).max(), np.abs(pose[3:] + q).max()) < 1e-6
+    assert np.abs(np.asarray(opened["organs"]["lower_teeth"]) - closed["organs"]["lower_teeth"]).max() > 1e-3
 
     a, b = shots["closed"], shots["open"]
     head = np.abs(a - BACKGROUND).max(axis=-1) > 24
