@@ -25,6 +25,19 @@ def shared_data():
     return SHARED_DATA
 
 
+@pytest.fixture(scope="session")
+def small_phantom_session(tmp_path_factory):
+    """A 16-frame phantom session (seed 1, 60 face points, no photos or textures): the builder's
+    input-error tests edit copies of its session.toml."""
+    from conformation.phantom.head import make_phantom
+    from conformation.phantom.session import write_phantom_session
+
+    root = tmp_path_factory.mktemp("small_session")
+    write_phantom_session(root, 1, n_frames=16, n_face=60, with_textures=False, phantom=make_phantom(1, texture_size=32),
+                          photos=False)
+    return root
+
+
 def pytest_report_header(config):
     """Name the headless GL backends this machine offers, so a log says what the GL tiers ran on."""
     from runtime.platforms import get_platform

@@ -2,17 +2,12 @@
 
 import pytest
 
-from conformation.phantom.head import make_phantom
-from conformation.phantom.session import write_phantom_session
 from talkinghead.cli import main
 
 
-@pytest.fixture(scope="module")
-def session_folder(tmp_path_factory):
-    root = tmp_path_factory.mktemp("cli_session")
-    write_phantom_session(root, 1, n_frames=16, n_face=60, with_textures=False, phantom=make_phantom(1, texture_size=32),
-                          photos=False)
-    return root
+@pytest.fixture
+def session_folder(small_phantom_session):
+    return small_phantom_session
 
 
 def _one_line_error(capsys, argv):
@@ -22,14 +17,22 @@ def _one_line_error(capsys, argv):
     return err
 
 
+def _copy_with_toml(session_folder, tmp_path, edit):
+    """A copy of the session (its files linked) whose session.toml is ``edit(text)``."""
+    folder = tmp_path / "session"
+    folder.mkdir()
+    for f in session_folder.iterdir():
+        if f.name != "session.toml":
+            (folder / f.name).symlink_to(f)
+    (folder / "session.toml").write_text(edit((session_folder / "session.toml").read_text()))
+    return folder
+
+
 def test_build_of_a_session_with_misnamed_groups(session_folder, tmp_path, capsys):
-    toml = session_folder / "session.toml"
-    original = toml.read_text()
-    try:
-        toml.write_text(original.replace("\njaw = [", "\nmandible = [").replace("\nchin = [", "\nmandible_tip = ["))
-        err = _one_line_error(capsys, ["build", str(session_folder), "-o", str(tmp_path / "p.cpkg"), "--levels", "0", "-q"])
-    finally:
-        toml.write_text(original)
+    folder = _copy_with_toml(session_folder, tmp_path, lambda text: text.replace("\njaw = [", "\nmandible = [")
+                             .replace("\nchin = [", "\nmandible_tip = ["))
+    toml = folder / "session.toml"
+    err = _one_line_error(capsys, ["build", str(folder), "-o", str(tmp_path / "p.cpkg"), "--levels", "0", "-q"])
     assert f"{toml}: groups: DOF 'jaw_open' expected points" in err
     assert "['jaw', 'chin']" in err and "'mandible'" in err
     assert not (tmp_path / "p.cpkg").exists()
@@ -44,13 +47,7 @@ def test_build_with_a_photo_of_another_size_than_its_camera(session_folder, tmp_
     from render.images import write_image
     from runtime.camera import Camera
 
-    folder = tmp_path / "session"
-    folder.mkdir()
-    for f in session_folder.iterdir():
-        (folder / f.name).symlink_to(f)
-    (folder / "session.toml").unlink()
-    (folder / "session.toml").write_text((session_folder / "session.toml").read_text()
-                                         + '\n[photos]\nindex = "photos.json"\n')
+    folder = _copy_with_toml(session_folder, tmp_path, lambda text: text + '\n[photos]\nindex = "photos.json"\n')
     front = from_runtime_camera(Camera(eye=(0.0, -40.0, 500.0), target=(0.0, -40.0, 0.0), fov_y=40.0), (64, 48),
                                 name="front")
     write_cameras(folder / "cameras.json", [front])

@@ -3,8 +3,6 @@
 import numpy as np
 import pytest
 
-from conformation.phantom.head import make_phantom
-from conformation.phantom.session import write_phantom_session
 from conformation.speaker.articulation import DofSpec, RecipeError, guided_pca
 from conformation.speaker.sessions import SessionError, load_session
 from runtime.errors import InputError
@@ -41,12 +39,9 @@ def test_a_part_with_no_points_and_still_points_are_recipe_errors():
         guided_pca(still, labels, groups, recipe=[DofSpec("jaw_open", ("jaw",), "-y")], where="s.toml")
 
 
-@pytest.fixture(scope="module")
-def session_folder(tmp_path_factory):
-    root = tmp_path_factory.mktemp("groups")
-    write_phantom_session(root, 1, n_frames=16, n_face=60, with_textures=False, phantom=make_phantom(1, texture_size=32),
-                          photos=False)
-    return root
+@pytest.fixture
+def session_folder(small_phantom_session):
+    return small_phantom_session
 
 
 def _renamed(folder, tmp_path, *edits, append=""):
