@@ -34,6 +34,7 @@ __all__ = [
     "ParameterError",
     "ParameterWarning",
     "alpha_vector",
+    "clamp_head_pose",
     "ignored_note",
     "known_names",
     "sort_names",
@@ -50,6 +51,23 @@ HEAD_UNITS = {"head_pitch": "deg", "head_yaw": "deg", "head_roll": "deg", "head_
 #: metre has left the picture (degrees, millimetres).
 HEAD_RANGES = {"head_pitch": (-180.0, 180.0), "head_yaw": (-180.0, 180.0), "head_roll": (-180.0, 180.0),
                "head_x": (-1000.0, 1000.0), "head_y": (-1000.0, 1000.0), "head_z": (-1000.0, 1000.0)}
+
+
+def clamp_head_pose(pose):
+    """Head-pose values clamped to :data:`HEAD_RANGES`.
+
+    Parameters
+    ----------
+    pose : (6,) float array, in :data:`HEAD_CHANNELS` order (degrees, millimetres)
+
+    Returns
+    -------
+    clamped : (6,) float64 array
+    outside : (6,) bool array, which values were out of range
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    bounds = np.array([HEAD_RANGES[name] for name in HEAD_CHANNELS])
+    return np.clip(pose, bounds[:, 0], bounds[:, 1]), (pose < bounds[:, 0]) | (pose > bounds[:, 1])
 
 
 class ParameterError(InputError, KeyError):

@@ -48,9 +48,9 @@ from runtime.errors import InputError, OutputError
 from runtime.limits import check_frame_count
 from runtime.parameters import (
     HEAD_CHANNELS,
-    HEAD_RANGES,
     ParameterWarning,
     alpha_vector,
+    clamp_head_pose,
     ignored_note,
     sort_names,
 )
@@ -158,11 +158,8 @@ class LineParser:
         pose = None
         if self.centre is not None and any(name in HEAD_CHANNELS for name in values):
             head = alpha_vector({k: v for k, v in values.items() if k in HEAD_CHANNELS}, HEAD_CHANNELS)
-            bounds = np.array([HEAD_RANGES[name] for name in HEAD_CHANNELS])
-            outside = (head < bounds[:, 0]) | (head > bounds[:, 1])
-            if outside.any():                      # as tracks do: a turn, a metre
-                self.clamped += int(outside.sum())
-                head = np.clip(head, bounds[:, 0], bounds[:, 1])
+            head, outside = clamp_head_pose(head)      # as tracks do: a turn, a metre
+            self.clamped += int(outside.sum())
             pose = pose_matrix(*head, centre=self.centre)
             values = {k: v for k, v in values.items() if k not in HEAD_CHANNELS}
         ignored = set()

@@ -285,10 +285,10 @@ def _clamp_head(pose):
     """(6,) head-pose values clamped to :data:`runtime.parameters.HEAD_RANGES`, with one warning."""
     import warnings
 
-    from runtime.parameters import HEAD_CHANNELS, HEAD_RANGES
+    from runtime.parameters import HEAD_CHANNELS, clamp_head_pose
 
-    clamped = [min(max(value, HEAD_RANGES[name][0]), HEAD_RANGES[name][1]) for name, value in zip(HEAD_CHANNELS, pose)]
-    moved = [f"{name}={a:g} to {c:g}" for name, a, c in zip(HEAD_CHANNELS, pose, clamped) if a != c]
+    clamped, outside = clamp_head_pose(pose)
+    moved = [f"{name}={a:g} to {c:g}" for name, a, c, out in zip(HEAD_CHANNELS, pose, clamped, outside) if out]
     if moved:
         warnings.warn(f"clamped to the head-pose range: {', '.join(moved)}", stacklevel=2)
     return clamped

@@ -174,6 +174,15 @@ def test_stream_with_no_valid_frame(speaker, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_stream_clamps_a_head_moved_out_of_the_picture(speaker, tmp_path):
+    lines = b'{"t": 0, "alpha": {"head_x": 1e300, "head_yaw": -1e9}}\n{"t": 0.04, "alpha": {"jaw_open": 1}}\n'
+    result = subprocess.run([TALKINGHEAD, "stream", str(speaker[0]), "-o", str(tmp_path / "f_%03d.png"), "-q",
+                             "--as-fast-as-possible", "--size", "32x32"], input=lines, stderr=subprocess.PIPE,
+                            timeout=120)
+    err = result.stderr.decode()
+    assert result.returncode == 0 and "clamped 2 stream values" in err and "overflow" not in err, err
+
+
 def test_stream_as_fast_as_possible_skips_a_line_a_billion_seconds_ahead(speaker, tmp_path):
     lines = b'{"t": 0, "alpha": {"jaw_open": 1}}\n{"t": 1e9, "alpha": {"jaw_open": 2}}\n'
     result = subprocess.run([TALKINGHEAD, "stream", str(speaker[0]), "-o", str(tmp_path / "f_%03d.png"), "-q",

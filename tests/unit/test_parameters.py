@@ -55,3 +55,11 @@ def test_one_error_type_for_both_kinds_of_caller():
     # a KeyError for mapping-style callers, a ValueError/InputError for the CLI and the renderer
     assert isinstance(error, KeyError) and isinstance(error, ValueError) and isinstance(error, InputError)
     assert str(error).startswith("--param: unknown parameter 'smile'")  # a sentence, not a quoted key
+
+
+def test_head_pose_is_clamped_to_a_turn_and_a_metre():
+    from runtime.parameters import clamp_head_pose
+
+    clamped, outside = clamp_head_pose([190.0, -10.0, -400.0, 2e300, 0.0, -1000.5])
+    np.testing.assert_array_equal(clamped, [180.0, -10.0, -180.0, 1000.0, 0.0, -1000.0])
+    assert outside.tolist() == [True, False, True, True, False, True]
