@@ -112,7 +112,7 @@ def write_image(path, image, *, dtype=None):
         _encode(out, tmp, path, image, dtype)
 
 
-def srgb_to_linear(encoded):
+def _srgb_to_linear(encoded):
     """sRGB-encoded values in [0, 1] to linear light (IEC 61966-2-1's piecewise curve)."""
     encoded = np.asarray(encoded, dtype=np.float32)
     return np.where(encoded <= 0.04045, encoded / 12.92, ((encoded + 0.055) / 1.055) ** 2.4).astype(np.float32)
@@ -122,7 +122,7 @@ def _linear_premultiplied(image):
     """(H, W, C) integer sRGB image -> float32 linear light, colour times alpha when C == 4."""
     values = image.astype(np.float32) / np.float32(np.iinfo(image.dtype).max)
     colour = 1 if image.shape[2] == 1 else 3
-    values[..., :colour] = srgb_to_linear(values[..., :colour])
+    values[..., :colour] = _srgb_to_linear(values[..., :colour])
     if image.shape[2] == 4:
         values[..., :3] *= values[..., 3:]
     return values
