@@ -14,6 +14,8 @@ A package is a ZIP archive that anyone can open with ``unzip -l``::
                     (N, 3), (P, N, 3) float64: the fleshpoint-level model (optional, 1.1)
     organ_<name>_vertices.npy, organ_<name>_faces.npy, [organ_<name>_basis.npy, _uv, _texture]
                     the speech organs (optional, 1.2): teeth, tongue, mouth cavity
+    calibration_shapes.npy, _normal, _rhs, _inverse
+                    the map to a rig's blend shapes (optional, 1.3; :mod:`.calibration`)
 
 Reading trusts nothing before it is checked: the ZIP structure, the manifest's fields, every
 member's name, npy header, shape, dtype and stored size, then the values (finite M and A, face
@@ -26,12 +28,14 @@ written manifests against it. A minor version adds optional fields only; this re
 newer major version and reads any minor version of its own major. Version 1.1 adds the optional
 ``markers`` member (:class:`MarkerModel`: the guided-PCA model at the fleshpoints, which tracking
 of new marker frames uses); version 1.2 the optional ``organs`` (:class:`Organ`: teeth, tongue,
-mouth cavity, each moving rigidly with the jaw or linearly as the face); 1.0 and 1.1 files read
-as before.
+mouth cavity, each moving rigidly with the jaw or linearly as the face); version 1.3 the optional
+``calibration`` (:class:`Calibration`: a rig's blend-shape names, each shape on the speaker's
+mesh, and the map between alpha and the rig's weights); 1.0 to 1.2 files read as before.
 
 Rooms: :mod:`.records` (the dataclasses and constants), :mod:`.writing`, :mod:`.reading`,
 :mod:`.validation` (shared by both, so a package that saves also loads), :mod:`.markers`
-(the marker model's manifest form) and :mod:`.organs` (the organs' manifest form).
+(the marker model's manifest form), :mod:`.organs` (the organs' manifest form) and
+:mod:`.calibration` (the calibration's).
 """
 
 from runtime.package.reading import load_package, read_manifest
@@ -41,6 +45,7 @@ from runtime.package.records import (
     MANIFEST,
     PARAMETER_DESCRIPTIONS,
     PARAMETER_NAMES,
+    Calibration,
     ConformationPackage,
     LinearMotion,
     MarkerModel,
@@ -54,6 +59,6 @@ from runtime.package.records import (
 from runtime.package.writing import manifest_of, save_package
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "MANIFEST", "PARAMETER_DESCRIPTIONS", "PARAMETER_NAMES",
-           "ConformationPackage", "LinearMotion", "MarkerModel", "Organ", "PackageFormatError", "Parameter",
+           "Calibration", "ConformationPackage", "LinearMotion", "MarkerModel", "Organ", "PackageFormatError", "Parameter",
            "RigidMotion", "RigidStep", "Textures", "load_package",
            "manifest_of", "read_manifest", "save_package"]

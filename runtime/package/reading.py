@@ -11,6 +11,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
+from runtime.package.calibration import calibration_of
 from runtime.package.markers import marker_model
 from runtime.package.organs import organs_of
 from runtime.package.records import (
@@ -79,6 +80,7 @@ def load_package(path):
         fleshpoints=dict(manifest.get("fleshpoints", {})),
         markers=marker_model(manifest, arrays),
         organs=organs_of(manifest, arrays),
+        calibration=calibration_of(manifest, arrays),
         provenance=dict(manifest.get("provenance", {})),
         units=manifest["units"],
     )

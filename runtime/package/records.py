@@ -11,7 +11,7 @@ from runtime.errors import InputError
 from runtime.parameters import PARAMETER_NAMES, alpha_vector  # noqa: F401 (PARAMETER_NAMES: runtime.package re-exports it)
 
 FORMAT_NAME = "talkinghead-conformation"
-FORMAT_VERSION = (1, 2)
+FORMAT_VERSION = (1, 3)
 MANIFEST = "manifest.json"
 PARAMETER_DESCRIPTIONS = {
     "jaw_open": "jaw rotation about the condyle axis; + opens (chin down)",
@@ -180,6 +180,41 @@ class Organ:
 
 
 @dataclass
+class Calibration:
+    """A map between the package's parameters and a rig's blend shapes (format 1.3).
+
+    Applied by :mod:`runtime.rigs.solve`: for a frame's alpha the rig weights
+    ``w = argmin_{0 <= w <= 1} 1/2 w' normal w - w' rhs @ [1, alpha]``; for a frame of rig weights
+    ``alpha = inverse @ [1, w]``.
+
+    Attributes
+    ----------
+    scheme : {'arkit', 'oculus', 'vrm', 'custom'}, the rig's name set
+    names : list of str, the K blend-shape names as the rig spells them
+    rig : dict, where it came from: ``file`` (name), ``mesh``, ``vertices`` (count)
+    method : {'geometry', 'performance'}, what it was fitted from
+    shapes : (K, V, 3) float32, millimetres: each blend shape's displacement on the speaker's
+        mesh (what ``export --arkit`` writes as morph targets)
+    normal : (K, K) float64, symmetric positive definite
+    rhs : (K, P + 1) float64
+    inverse : (P, K + 1) float64
+    residual_mm : float, the fit's mean residual (millimetres on the rig's face)
+    fit : dict, more about the fit (JSON-serialisable)
+    """
+
+    scheme: str
+    names: list
+    rig: dict
+    method: str
+    shapes: np.ndarray
+    normal: np.ndarray
+    rhs: np.ndarray
+    inverse: np.ndarray
+    residual_mm: float = 0.0
+    fit: dict = field(default_factory=dict)
+
+
+@dataclass
 class ConformationPackage:
     """A speaker: mean face M, articulation basis A, topology, UVs and textures.
 
@@ -198,6 +233,7 @@ class ConformationPackage:
     fleshpoints : dict, label -> [triangle index, b0, b1, b2]
     markers : MarkerModel or None, the fleshpoint-level model (format 1.1)
     organs : list of Organ, teeth, tongue, mouth cavity ... drawn with the face (format 1.2)
+    calibration : Calibration or None, the map to a rig's blend shapes (format 1.3)
     provenance : dict, how the package was made (JSON-serialisable)
     units : str, always ``"mm"`` for format 1
     """
@@ -215,6 +251,7 @@ class ConformationPackage:
     fleshpoints: dict = field(default_factory=dict)
     markers: MarkerModel | None = None
     organs: list = field(default_factory=list)
+    calibration: Calibration | None = None
     provenance: dict = field(default_factory=dict)
     units: str = "mm"
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from runtime.package.calibration import validate_calibration_manifest, validate_calibration_values
 from runtime.package.markers import validate_marker_manifest, validate_marker_values
 from runtime.package.organs import validate_organ_manifest, validate_organ_values
 from runtime.package.records import (
@@ -150,6 +151,7 @@ def validate_manifest(path, manifest):
             raise PackageFormatError(path, f"manifest.fleshpoints.{label}", "[triangle index, b0, b1, b2]", repr(location)[:80])
     validate_marker_manifest(path, manifest, [p["name"] for p in parameters])
     validate_organ_manifest(path, manifest, [p["name"] for p in parameters])
+    validate_calibration_manifest(path, manifest, n_params, n_vertices)
     if not isinstance(manifest.get("provenance", {}), dict):
         raise PackageFormatError(path, "manifest.provenance", "an object", _type_name(manifest.get("provenance")))
 
@@ -179,3 +181,4 @@ def validate_values(path, manifest, arrays):
                 raise PackageFormatError(path, f"manifest.{key}.{label}", f"a triangle index in [0, {len(faces)})", str(location[0]))
     validate_marker_values(path, manifest, arrays)
     validate_organ_values(path, manifest, arrays)
+    validate_calibration_values(path, manifest, arrays)

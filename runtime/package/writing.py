@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from runtime.atomic import atomic_path
+from runtime.package.calibration import calibration_arrays, calibration_manifest
 from runtime.package.markers import marker_arrays, marker_manifest
 from runtime.package.organs import organ_arrays, organ_manifest
 from runtime.package.records import FORMAT_NAME, FORMAT_VERSION, MANIFEST
@@ -39,6 +40,7 @@ def _arrays_of(package):
     if package.markers is not None:
         arrays.update(marker_arrays(package.markers))
     arrays.update(organ_arrays(package.organs))
+    arrays.update(calibration_arrays(package.calibration))
     return arrays
 
 
@@ -85,6 +87,8 @@ def manifest_of(package, arrays=None):
         manifest["markers"] = marker_manifest(package.markers)
     if package.organs:
         manifest["organs"] = organ_manifest(package.organs)
+    if package.calibration is not None:
+        manifest["calibration"] = calibration_manifest(package.calibration)
     return manifest
 
 

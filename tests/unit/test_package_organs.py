@@ -59,7 +59,7 @@ def test_organs_round_trip_exactly(tmp_path):
     np.testing.assert_array_equal(tongue.texture, original.organ("tongue").texture)
     assert tongue.colour is None
     manifest = saved_manifest(path)
-    assert manifest["format_version"] == list(pk.FORMAT_VERSION) == [1, 2]
+    assert manifest["format_version"] == list(pk.FORMAT_VERSION) == [1, 3]
     assert manifest["arrays"]["organ_tongue_basis"]["shape"] == [6, 4, 3]
     with zipfile.ZipFile(path) as zf:
         assert "organ_lower_teeth_vertices.npy" in zf.namelist()
