@@ -211,8 +211,9 @@ def read_livelink_csv(path, *, fps=None):
     if fps is None:
         top = max(frame for _, (_, frame) in stamps)
         fps = next((r for r in _STANDARD_RATES if r > top), int(math.floor(top)) + 1)
-    times = np.array([whole + frame / fps for _, (whole, frame) in stamps])
-    times -= times[0]
+    # Relative to the first frame before dividing, so times keep their precision at any hour.
+    first_whole, first_frame = stamps[0][1]
+    times = np.array([(whole - first_whole) + (frame - first_frame) / fps for _, (whole, frame) in stamps])
     for i in range(1, len(times)):
         if not times[i] > times[i - 1]:
             raise LiveLinkFormatError(f"{path}, line {stamps[i][0]}, column 'Timecode': expected a time after the "
