@@ -1,17 +1,21 @@
 """A package calibrated against a rig from the rig's geometry and landmarks alone.
 
-The rig's neutral head is placed on the speaker (:func:`.placement.place_rig`); each rig vertex
-``i`` then has a place on the speaker's face, and there the speaker's face at alpha, taken into
-the rig's frame, is ``x_i(alpha) = c_i + B_i alpha`` relative to the rig's neutral vertex
-(``c``: the mean face's offset, ``B``: the basis). The rig's weights that reproduce it are the
-bounded least-squares fit of the rig's blend-shape deltas ``D`` (K, Vr, 3)::
+The rig's neutral head is placed on the speaker (:func:`.placement.place_rig`). The speaker's
+face is known best where it was measured, at its fleshpoints: its model there (the package's
+marker model, the guided PCA that ``track`` fits) is ``x_j(alpha) = m_j + C_j alpha``, taken into
+the rig's frame. Each fleshpoint snaps to the rig's nearest vertex ``i(j)``, found on the rig
+*posed as the speaker's mean face is* (lips parted as the mean's are, so a lower-lip point meets
+the lower lip): the pose is the fit's own answer at alpha = 0, and the snap and the fit repeat
+until the snap no longer changes. The rig's weights that reproduce a frame are then the bounded
+least-squares fit of the rig's blend-shape deltas ``D`` at those vertices::
 
-    w(alpha) = argmin_{0 <= w <= 1}  sum_i omega_i |D_i' w - c_i - B_i alpha|^2
+    w(alpha) = argmin_{0 <= w <= 1}  sum_j omega_j |D_i(j)' w - (m_j + C_j alpha - v_i(j))|^2
 
-whose normal equations (``D W D'``, ``D W [c, B]``) the package stores; ``omega_i`` is 1 where
-the rig vertex lies on the speaker's face (within ``near_mm``), falling to 0 at ``far_mm`` (the
-speaker's surface there is not the rig's). Back, for a frame of rig weights, the alpha that
-reproduces their displacement: ``alpha(w) = (B' W B)^-1 B' W (D' w - c)``.
+whose normal equations the package stores; ``omega_j`` is 1 for a fleshpoint within ``near_mm``
+of its vertex, falling to 0 at ``far_mm`` (no rig vertex there). Back, for a frame of rig
+weights, the alpha that reproduces their displacement at the fleshpoints:
+``alpha(w) = (C' W C)^-1 C' W (D' w - m + v)``. Each shape on the speaker's own mesh (for
+``export --arkit``) is the rig's delta at every speaker vertex's closest place on the placed rig.
 """
 
 from __future__ import annotations
@@ -32,21 +36,9 @@ RIDGE = 1e-6
 
 
 def correspondence_weights(distances, near_mm, far_mm):
-    """omega per rig vertex: 1 within ``near_mm`` of the speaker's face, 0 beyond ``far_mm``, linear between."""
+    """omega per fleshpoint: 1 within ``near_mm`` of its rig place, 0 beyond ``far_mm``, linear between."""
     d = np.asarray(distances, dtype=np.float64)
     return np.clip((far_mm - d) / max(far_mm - near_mm, 1e-9), 0.0, 1.0)
-
-
-def fleshpoint_weights(package, points, sigma_mm):
-    """exp(-(d / sigma)^2 / 2) of each point's distance d to the package's nearest fleshpoint (its measured skin)."""
-    from scipy.spatial import cKDTree
-
-    labels = list(package.fleshpoints)
-    tri = np.array([package.fleshpoints[n][0] for n in labels])
-    bary = np.array([package.fleshpoints[n][1:] for n in labels], dtype=np.float64)
-    flesh = place(np.asarray(package.mean, dtype=np.float64), package.faces, tri, bary)
-    dist, _ = cKDTree(flesh).query(np.asarray(points, dtype=np.float64))
-    return np.exp(-0.5 * (dist / sigma_mm) ** 2)
 
 
 def fleshpoint_model(package, source="markers"):
@@ -78,7 +70,7 @@ def shapes_on_speaker(placement, rig_vertices, rig_faces, deltas, speaker_vertic
     return place(moved, rig_faces, tri, bary)
 
 
-def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=1.0, far_mm=3.0, rounds=3,
+def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=2.0, far_mm=4.0, rounds=20,
                           source="markers", snap=True, where="landmarks"):
     """The :class:`runtime.package.Calibration` of ``package`` against ``rig``.
 
@@ -89,6 +81,9 @@ def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=1.0
     landmarks : dict, name -> rig vertex index
     rig_info : dict, what the calibration records about the rig (file, mesh)
     near_mm, far_mm : float, the correspondence weights' ramp (:func:`correspondence_weights`)
+    rounds : int, the most snap-and-fit rounds
+    source : {'markers', 'mesh'}, the speaker's model at its fleshpoints (:func:`fleshpoint_model`)
+    snap : bool, fleshpoints to the rig's nearest vertex (True) or nearest surface point
 
     Returns
     -------
@@ -106,6 +101,7 @@ def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=1.0
     basis = placement.to_rig(flesh_basis, displacement=True)           # (P, N, 3)
     rig_faces = np.asarray(rig.faces)
     posed = v
+    previous = None
     for _ in range(rounds):
         # Each fleshpoint's place on the rig, found on the rig posed as the speaker's mean face
         # is (its lips parted as the mean's are), so lip meets lip.
@@ -127,6 +123,11 @@ def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=1.0
         rhs = dw @ targets.T
         w0 = bounded_least_squares(normal, rhs[:, 0])
         posed = v + np.einsum("k,kvc->vc", w0, d)
+        # Done when the rig posed by the new fit gives every fleshpoint the same place again.
+        key = np.concatenate([tri, bary.ravel()])
+        if previous is not None and previous.shape == key.shape and np.allclose(previous, key, atol=1e-6):
+            break
+        previous = key
     used = omega > 0
     bw = (basis * omega[None, :, None]).reshape(len(basis), -1)
     gram = bw @ basis.reshape(len(basis), -1).T
