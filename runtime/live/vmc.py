@@ -5,8 +5,12 @@ plug-in) applies blend shapes in two steps: ``/VMC/Ext/Blend/Val`` (name: string
 for each shape, then ``/VMC/Ext/Blend/Apply`` to show them together. Each frame goes out as one
 OSC bundle (time tag "immediately") holding one ``Val`` per parameter, in package order, then
 ``Apply``: a datagram is delivered whole or not at all, so a receiver never applies half a pose.
-Values are the frame's clamped alpha in SD units, as the glTF morph weights (the receiver maps
-the parameter names onto its own blend shapes).
+By default the names are the package's parameters and the values the frame's clamped alpha in
+SD units, as the glTF morph weights (the receiver maps the names onto its own blend shapes).
+With a calibrated package the sender can speak what VTuber receivers apply as they are
+(:class:`runtime.rigs.output.BlendShapes`): ARKit's 52 as VMC "perfect sync" names them
+(``EyeBlinkLeft`` ... ``TongueOut``), VRM 1.0's presets (``aa ih ou ee oh``) or Oculus' visemes,
+values in [0, 1].
 
 UDP needs no connection and never waits: a receiver that is absent or slow loses datagrams and
 holds up nothing. Send failures (e.g. ICMP port unreachable) are counted, never raised.
@@ -82,12 +86,17 @@ class VmcSender:
     host : str
     port : int
     names : sequence of str
-        Blend-shape names, in the order of the values given to :meth:`send`.
+        Blend-shape names, in the order of the values given to :meth:`send` (or of what
+        ``weights`` returns).
+    weights : callable, optional
+        alpha (P,) -> the values of ``names`` (:class:`runtime.rigs.output.BlendShapes`); None:
+        :meth:`send` is given the values themselves.
     """
 
-    def __init__(self, host, port, names):
+    def __init__(self, host, port, names, *, weights=None):
         self.host, self.port = host, int(port)
         self.names = tuple(names)
+        self.weights = weights
         self.sent = 0
         self._transport = None
         self._protocol = None
@@ -113,10 +122,16 @@ class VmcSender:
         except OSError as error:                 # socket.gaierror included
             raise VmcEndpointError(f"--vmc {self.host}:{self.port}: cannot send there ({error})") from error
 
-    def send(self, values):
-        """Send one frame's values (length P, SD units); never waits."""
+    def send(self, values, head=None, *, t=None):
+        """Send one frame's values (length P, SD units; alpha when ``weights`` is set); never waits.
+
+        ``head`` and ``t`` are what every frame sink is given (see :class:`runtime.live.livelink.LiveLinkSender`);
+        VMC's blend-shape messages carry neither.
+        """
         if self._transport is None or self._transport.is_closing():
             return
+        if self.weights is not None:
+            values = self.weights(values)
         self._transport.sendto(vmc_datagram(self.names, values))
         self.sent += 1
 
