@@ -28,7 +28,9 @@ import numpy as np
 from runtime.atomic import atomic_path
 from runtime.errors import InputError
 
-__all__ = ["Avatar", "AvatarError", "MorphMesh", "morph_mesh", "read_avatar", "write_avatar_animation"]
+__all__ = ["Avatar", "AvatarError", "MorphMesh", "export_avatar", "glb_of", "morph_mesh", "read_avatar", "speaker_with_shapes",
+           "with_morph_targets",
+           "write_avatar_animation"]
 
 _MAGIC, _JSON, _BIN = 0x46546C67, 0x4E4F534A, 0x004E4942
 _COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
@@ -330,15 +332,129 @@ def write_avatar_animation(avatar, path, times, weights, names, *, head_rotation
         samplers.append({"input": time_acc, "output": add(q, "VEC4"), "interpolation": "LINEAR"})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": head, "path": "rotation"}})
     doc.setdefault("animations", []).append({"name": animation, "samplers": samplers, "channels": channels})
-    blob.extend(b"\0" * ((-len(blob)) % 4))
-    if not doc.get("buffers"):
-        doc["buffers"] = [{}]
-    doc["buffers"][0]["byteLength"] = len(blob)
-    text = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
-    text += b" " * ((-len(text)) % 4)
-    total = 12 + 8 + len(text) + 8 + len(blob)
-    data = (struct.pack("<III", _MAGIC, 2, total) + struct.pack("<II", len(text), _JSON) + text
-            + struct.pack("<II", len(blob), _BIN) + bytes(blob))
+    data = glb_of(doc, blob)
     with atomic_path(Path(path), suffix=".tmp") as tmp:
         Path(tmp).write_bytes(data)
     return animated
+
+
+def glb_of(doc, blob):
+    """GLB bytes of a document and its BIN chunk (the buffer's length set, chunks padded)."""
+    blob = bytes(blob) + b"\0" * ((-len(blob)) % 4)
+    doc = dict(doc)
+    doc["buffers"] = [dict((doc.get("buffers") or [{}])[0], byteLength=len(blob))]
+    text = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    text += b" " * ((-len(text)) % 4)
+    total = 12 + 8 + len(text) + 8 + len(blob)
+    return (struct.pack("<III", _MAGIC, 2, total) + struct.pack("<II", len(text), _JSON) + text
+            + struct.pack("<II", len(blob), _BIN) + blob)
+
+
+def with_morph_targets(data, mesh_index, deltas, normal_deltas, names):
+    """GLB bytes with more morph targets on one mesh (every primitive shares its vertices).
+
+    Parameters
+    ----------
+    data : bytes, a GLB whose mesh ``mesh_index`` has one primitive
+    deltas, normal_deltas : (K, V, 3) float, metres and unit-normal deltas
+    names : K str, appended to the mesh's ``extras.targetNames``
+    """
+    avatar = Avatar("glb", *_split(data))
+    doc = json.loads(json.dumps(avatar.doc))
+    blob = bytearray(avatar.blob)
+    mesh = doc["meshes"][mesh_index]
+
+    def add(array, bounds=False):
+        flat = np.ascontiguousarray(array, dtype="<f4")
+        blob.extend(b"\0" * ((-len(blob)) % 4))
+        doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": flat.nbytes, "target": 34962})
+        blob.extend(flat.tobytes())
+        acc = {"bufferView": len(doc["bufferViews"]) - 1, "componentType": _FLOAT, "count": int(len(flat)), "type": "VEC3"}
+        if bounds:
+            acc["min"], acc["max"] = flat.min(axis=0).tolist(), flat.max(axis=0).tolist()
+        doc["accessors"].append(acc)
+        return len(doc["accessors"]) - 1
+
+    for prim in mesh["primitives"]:
+        targets = prim.setdefault("targets", [])
+        for d, n in zip(deltas, normal_deltas):
+            targets.append({"POSITION": add(d, bounds=True), "NORMAL": add(n)})
+    mesh.setdefault("extras", {})
+    mesh["extras"]["targetNames"] = list(mesh["extras"].get("targetNames", [])) + list(names)
+    mesh["weights"] = list(mesh.get("weights", [])) + [0.0] * len(names)
+    return glb_of(doc, blob)
+
+
+def _split(data):
+    n_json = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20:20 + n_json])
+    offset = 20 + n_json
+    n_bin = struct.unpack_from("<I", data, offset)[0] if offset + 8 <= len(data) else 0
+    return doc, bytes(data[offset + 8:offset + 8 + n_bin])
+
+
+def _columns_for(avatar, calibration):
+    """(names, columns): each morph-target name of the avatar that means one of the calibration's
+    shapes (the same name, or the same ARKit shape in another spelling) and that shape's column."""
+    from runtime.rigs.names import arkit_name
+
+    own = {n: k for k, n in enumerate(calibration.names)}
+    canonical = {arkit_name(n): k for k, n in enumerate(calibration.names) if arkit_name(n)}
+    names, columns = [], []
+    for mesh in avatar.doc.get("meshes", []):
+        for target in _target_names(mesh) or []:
+            k = own.get(target, canonical.get(arkit_name(target)))
+            if k is not None and target not in names:
+                names.append(target)
+                columns.append(k)
+    return names, columns
+
+
+def export_avatar(package, track, avatar_path, path, *, where="package"):
+    """Write the user's avatar animated by a track through the package's calibration.
+
+    Parameters
+    ----------
+    package : runtime.package.ConformationPackage with a calibration
+    track : runtime.tracks.Track on the package (:func:`runtime.tracks.map_to_package`)
+    avatar_path, path : the user's ``.glb`` and the ``.glb`` to write
+
+    Returns
+    -------
+    list of str, the meshes animated
+    """
+    from render.gltf import pose_quaternions
+    from runtime.rigs.capture import track_to_capture
+
+    avatar = read_avatar(avatar_path)
+    capture = track_to_capture(track, package, where=where)
+    from runtime.rigs.output import BlendShapes
+
+    rig_weights = BlendShapes(package, "arkit", where=where).rig_weights(
+        np.stack([track.column(n) if n in track.parameters else np.zeros(track.n_samples)
+                  for n in package.parameter_names], axis=1))
+    names, columns = _columns_for(avatar, package.calibration)
+    if not names:
+        raise AvatarError(f"{avatar_path}: meshes: expected morph targets named as the calibration's shapes "
+                          f"({', '.join(package.calibration.names[:3])} ...), found none")
+    head = None
+    if any(h in track.parameters for h in ("head_pitch", "head_yaw", "head_roll")):
+        yaw, pitch, roll = capture.head.T
+        head = pose_quaternions(np.degrees(np.stack([pitch, yaw, roll], axis=1)))
+    return write_avatar_animation(avatar, path, track.times, rig_weights[:, columns], names, head_rotation=head)
+
+
+def speaker_with_shapes(package, data):
+    """The package's own GLB (``data``, from :func:`render.gltf.glb_bytes`) with the calibration's
+    shapes as more morph targets on its face, named in Apple's ARKit spelling where they are ARKit's."""
+    from runtime.model import vertex_normals
+    from runtime.rigs.names import arkit_name
+
+    calibration = package.calibration
+    mean = np.asarray(package.mean, dtype=np.float64)
+    faces = np.asarray(package.faces)
+    normals = vertex_normals(mean, faces)
+    shapes = np.asarray(calibration.shapes, dtype=np.float64)
+    normal_deltas = np.stack([vertex_normals(mean + s, faces) - normals for s in shapes])
+    names = [arkit_name(n) or n for n in calibration.names]
+    return with_morph_targets(data, 0, shapes * 1e-3, normal_deltas, names)

@@ -32,16 +32,19 @@ def small_rig(tmp_path, *, names=("jawOpen", "mouthSmile_L"), sparse=False, node
         d[1, 2, 0] = 0.25
     views, accessors, chunks = [], [], []
 
-    def add(array, kind, ctype=5126):
+    def add(array, kind, ctype=5126, target=None):
         offset = sum(len(c) for c in chunks)
         chunks.append(array.tobytes() + b"\0" * ((-array.nbytes) % 4))
         views.append({"buffer": 0, "byteOffset": offset, "byteLength": array.nbytes})
+        if target:
+            views[-1]["target"] = target
         accessors.append({"bufferView": len(views) - 1, "componentType": ctype, "count": len(array), "type": kind})
+        if kind == "VEC3":
+            accessors[-1].update(min=array.min(0).tolist(), max=array.max(0).tolist())
         return len(accessors) - 1
 
-    position = add(v, "VEC3")
-    accessors[position].update(min=v.min(0).tolist(), max=v.max(0).tolist())
-    indices = add(f, "SCALAR", 5123)
+    position = add(v, "VEC3", target=34962)
+    indices = add(f, "SCALAR", 5123, target=34963)
     primitive = {"attributes": {"POSITION": position}, "indices": indices}
     if targets:
         primitive["targets"] = []
@@ -50,11 +53,12 @@ def small_rig(tmp_path, *, names=("jawOpen", "mouthSmile_L"), sparse=False, node
                 idx = add(np.array([2], dtype=np.uint32), "SCALAR", 5125)
                 val = add(d[1, 2:3], "VEC3")
                 accessors.append({"componentType": 5126, "count": 4, "type": "VEC3",
+                                  "min": d[1].min(0).tolist(), "max": d[1].max(0).tolist(),
                                   "sparse": {"count": 1, "indices": {"bufferView": accessors[idx]["bufferView"], "componentType": 5125},
                                              "values": {"bufferView": accessors[val]["bufferView"]}}})
                 primitive["targets"].append({"POSITION": len(accessors) - 1})
             else:
-                primitive["targets"].append({"POSITION": add(d[k], "VEC3")})
+                primitive["targets"].append({"POSITION": add(d[k], "VEC3", target=34962)})
     mesh = {"name": "face", "primitives": [primitive]}
     if targets:
         mesh["extras"] = {"targetNames": list(names)}
