@@ -7,9 +7,11 @@ in every build): build the speaker on the other frames (README defaults), calibr
 ../shared/data/facecap-rig from the rig's geometry and landmarks alone (no weights seen), track
 the fold's markers and turn its alpha into ARKit weights. The alternative a user would pick, a
 least-squares affine regression from alpha to the recorded weights, is fitted on the build's own
-frames (their tracked alpha) and predicts the fold. Both predictions, over every held-out frame,
-are scored by ../shared/tools/arkit_eval.py against the recorded weights (which also prints the
-still face at the mean weights). DIR (default a temporary folder) keeps the CSVs.
+frames (their tracked alpha) and predicts the fold
+(:func:`conformation.calibration.evaluation.cross_validated_weights`). Both predictions, over
+every held-out frame, are scored by ../shared/tools/arkit_eval.py against the recorded weights
+(it also prints the still face at the mean weights); the ratio line compares them. DIR (default
+a temporary folder) keeps the CSVs.
 """
 
 from __future__ import annotations
@@ -18,28 +20,18 @@ import argparse
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 from _common import DATA
 
-from conformation.calibration import geometric_calibration, load_rig, load_rig_landmarks
-from conformation.speaker.evaluation import mocap_frames, session_frames
+from conformation.calibration import load_rig, load_rig_landmarks
+from conformation.calibration.evaluation import cross_validated_weights, rig_errors
 from conformation.speaker.generic import load_generic
 from conformation.speaker.mocap import read_mocap
-from conformation.speaker.pipeline import build_session
 from conformation.speaker.sessions import load_session
-from conformation.speaker.tracking import track_mocap
 from runtime.rigs.livelink import LiveLinkCapture, read_livelink_csv, write_livelink_csv
 from runtime.rigs.names import ARKIT, arkit_name
-from runtime.rigs.solve import weights_from_alpha
-
-
-def _capture(weights, times):
-    n = len(weights)
-    return LiveLinkCapture(times=np.asarray(times), weights=np.clip(weights, 0, 1), head=np.zeros((n, 3)),
-                           eyes=np.zeros((n, 6)), fps=30.0)
 
 
 def main(argv=None):
@@ -54,43 +46,35 @@ def main(argv=None):
     out = args.out or Path(tempfile.mkdtemp(prefix="arkit-"))
     out.mkdir(parents=True, exist_ok=True)
     mesh, marks = lee / "LeePerrySmith.glb", lee / "landmarks.json"
-    mocap = read_mocap(folder / "markers.c3d")
     session = load_session(folder, generic=mesh, landmarks=marks)
     generic = load_generic(mesh, marks, texture=lee / "Map-COL.jpg", flip_texture_v=True)
     rig = load_rig(rig_dir / "facecap-rig.glb")
     landmarks = load_rig_landmarks(rig_dir / "landmarks.json", len(rig.vertices))
     recorded = read_livelink_csv(rig_dir / "weights.csv")
-    n = session.n_frames
-    ours, affine = np.zeros((n, 52)), np.zeros((n, 52))
-    held_all = []
-    edges = np.linspace(0, n, args.folds + 1).astype(int)
-    for a, b in zip(edges[:-1], edges[1:]):
-        held = np.array([f for f in range(a, b) if f != session.neutral])
-        train = np.array(sorted(set(range(n)) - set(held.tolist())))
-        t0 = time.perf_counter()
-        package = build_session(session_frames(session, train), generic).package
-        t1 = time.perf_counter()
-        calibration = geometric_calibration(package, rig, landmarks)
-        t2 = time.perf_counter()
-        order = [calibration.names.index(next(m for m in calibration.names if arkit_name(m) == name)) for name in ARKIT]
-        track, _ = track_mocap(package, mocap_frames(mocap, held), warn=False)
-        ours[held] = weights_from_alpha(calibration, track.values[:, :package.n_parameters])[:, order]
-        seen, _ = track_mocap(package, mocap_frames(mocap, train), warn=False)
-        x = np.c_[np.ones(len(train)), seen.values[:, :package.n_parameters]]
-        coef, *_ = np.linalg.lstsq(x, recorded.weights[train], rcond=None)
-        affine[held] = np.c_[np.ones(len(held)), track.values[:, :package.n_parameters]] @ coef
-        held_all.extend(held.tolist())
-        print(f"fold {a}-{b - 1}: build {t1 - t0:.1f} s, calibration {t2 - t1:.1f} s (residual "
-              f"{calibration.residual_mm:.2f} mm, {calibration.fit['points_fitted']} fleshpoints)", flush=True)
-    rows = np.array(sorted(held_all))
-    times = rows / 30.0
-    write_livelink_csv(_capture(recorded.weights[rows], times), out / "recorded.csv")
-    for name, weights in (("geometric calibration (ours)", ours), ("affine regression", affine)):
-        path = out / f"{name.split()[0]}.csv"
-        write_livelink_csv(_capture(weights[rows], times), path)
-        print(f"{name}, {len(rows)} held-out frames:", flush=True)
-        subprocess.run([sys.executable, str(tool), str(rig_dir / "facecap-rig.glb"), str(path), str(out / "recorded.csv")],
-                       check=False)
+    to_rig = [ARKIT.index(arkit_name(n)) for n in rig.names]
+    to_arkit = [rig.names.index(next(m for m in rig.names if arkit_name(m) == a)) for a in ARKIT]
+    frames, ours, affine = cross_validated_weights(
+        session, generic, read_mocap(folder / "markers.c3d"), rig, landmarks, recorded.weights[:, to_rig],
+        folds=args.folds, progress=lambda f: print(f"fold {f['frames'][0]}-{f['frames'][1]}: calibration residual "
+                                                   f"{f['residual_mm']:.2f} mm over {f['points']} fleshpoints", flush=True))
+    n = len(frames)
+
+    def save(weights, path):
+        write_livelink_csv(LiveLinkCapture(times=frames / 30.0, weights=weights, head=np.zeros((n, 3)),
+                                           eyes=np.zeros((n, 6)), fps=30.0), path)
+
+    save(recorded.weights[frames], out / "recorded.csv")
+    scores = {}
+    for name, weights in (("geometric", ours), ("affine", affine)):
+        save(weights[:, to_arkit], out / f"{name}.csv")
+        print(f"{name} ({'ours, no weights seen' if name == 'geometric' else 'regression on the build frames'}), "
+              f"{n} held-out frames:", flush=True)
+        subprocess.run([sys.executable, str(tool), str(rig_dir / "facecap-rig.glb"), str(out / f"{name}.csv"),
+                        str(out / "recorded.csv")], check=False)
+        scores[name] = rig_errors(rig.deltas, rig.names, weights, recorded.weights[frames][:, to_rig])
+    g, a = scores["geometric"], scores["affine"]
+    print(f"ratio ours / affine regression: head {g['head_mm'] / a['head_mm']:.2f}, mouth {g['mouth_mm'] / a['mouth_mm']:.2f}; "
+          f"ours / still face: head {g['head_mm'] / g['still_head_mm']:.2f}, mouth {g['mouth_mm'] / g['still_mouth_mm']:.2f}")
     print(f"CSVs in {out}")
 
 
