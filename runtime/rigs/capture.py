@@ -22,7 +22,7 @@ from runtime.rigs.output import BlendShapes, CalibrationMissing, arkit_columns
 from runtime.rigs.solve import alpha_from_weights
 from runtime.timeline import Track
 
-__all__ = ["capture_to_track", "head_angles", "rig_rotation", "track_to_capture"]
+__all__ = ["capture_to_track", "head_angles", "read_capture_track", "rig_rotation", "track_to_capture"]
 
 _HEAD = ("head_pitch", "head_yaw", "head_roll")
 
@@ -97,3 +97,18 @@ def capture_to_track(capture, package, *, where="package"):
         head.append(np.degrees(_angles(rig @ rotation.T)))
     values = np.concatenate([alpha, np.array(head).reshape(-1, 3)], axis=1)
     return Track(np.asarray(capture.times, dtype=np.float64), values, tuple(package.parameter_names) + _HEAD)
+
+
+def read_capture_track(path, package, *, fps=None):
+    """A Live Link Face CSV read as a track on ``package`` (:func:`capture_to_track`).
+
+    Raises
+    ------
+    runtime.rigs.livelink.LiveLinkFormatError, CalibrationMissing
+    """
+    from runtime.rigs.livelink import read_livelink_csv
+
+    if package is None:
+        raise CalibrationMissing(f"{path}: a Live Link Face take becomes a track through a package calibrated "
+                                 "against an ARKit rig (talkinghead calibrate): give one")
+    return capture_to_track(read_livelink_csv(path, fps=fps), package, where=str(path))
