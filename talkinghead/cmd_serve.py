@@ -38,6 +38,13 @@ def register_serve(subparsers, formatter):
         help="require ?token=TOKEN on every request (default $TALKINGHEAD_TOKEN, which `ps` does not show)",
     )
     parser.add_argument("--vmc", metavar="HOST:PORT", help="also send every frame as VMC blend shapes over UDP")
+    parser.add_argument("--blendshapes", choices=("parameters", "arkit", "vrm", "oculus"), default="parameters",
+                        help="what --vmc sends: the parameters in SD units (default), or, for a calibrated package\n"
+                        "(talkinghead calibrate), ARKit's 52 named as VMC perfect sync expects (EyeBlinkLeft ...),\n"
+                        "VRM 1.0's presets (aa ih ou ee oh) or Oculus' 15 visemes, values in [0, 1]")
+    parser.add_argument("--livelink", metavar="HOST:PORT",
+                        help="also send every frame as Live Link Face UDP packets (61 values) to Unreal's Live Link,\n"
+                        "e.g. 127.0.0.1:11111 (a calibrated package)")
     parser.add_argument(
         "--three", metavar="DIR|URL",
         help=f"three.js for the viewer: a folder with the npm package, or a URL serving its files "
@@ -94,18 +101,39 @@ def run_serve(args):
         raise ServeError(f"--max-rate: expected >= 0 and --queue >= 1, found {args.max_rate:g} and {args.queue}")
     limits = Limits(max_rate=args.max_rate or None, burst=max(1, int(args.max_rate) or 1), queue_frames=args.queue)
     vmc = parse_endpoint(args.vmc) if args.vmc else None
+    sinks = rig_sinks(package, args, vmc)
+    if sinks and vmc is not None and args.blendshapes != "parameters":
+        vmc = None                                  # the mapped VMC sender is one of the sinks
     three = find_three(args.three)
     if three is None and not args.quiet:
         print(f"talkinghead serve: three.js not found ({THREE_IN_CHECKOUT}; run `npm ci --prefix examples/threejs` "
               "or pass --three): the viewer page will say so", file=sys.stderr)
-    return asyncio.run(_serve(args, package, glb_bytes(package), three, vmc, limits))
+    return asyncio.run(_serve(args, package, glb_bytes(package), three, vmc, limits, sinks))
 
 
-async def _serve(args, package, model, three, vmc, limits):
+def rig_sinks(package, args, vmc):
+    """The frame senders --blendshapes and --livelink ask for (none by default)."""
+    from runtime.live.vmc import VmcSender, parse_endpoint
+    from runtime.rigs.output import BlendShapes
+
+    sinks = []
+    if vmc is not None and args.blendshapes != "parameters":
+        shapes = BlendShapes(package, args.blendshapes, where=str(args.package))
+        sinks.append(VmcSender(*vmc, shapes.names, weights=shapes))
+    if args.livelink:
+        from runtime.live.livelink import LiveLinkSender
+
+        host, port = parse_endpoint(args.livelink, "--livelink", "127.0.0.1:11111")
+        sinks.append(LiveLinkSender(host, port, BlendShapes(package, "arkit", where=str(args.package)),
+                                    subject=package.speaker))
+    return sinks
+
+
+async def _serve(args, package, model, three, vmc, limits, sinks=()):
     from runtime.live.server import LiveServer
 
     server = LiveServer(package, model=model, host=args.host, port=args.port, token=args.token, three=three,
-                        vmc=vmc, limits=limits, origins=args.allow_origin)
+                        vmc=vmc, limits=limits, origins=args.allow_origin, sinks=sinks)
     try:
         await server.start()
     except OSError as error:
@@ -118,6 +146,7 @@ async def _serve(args, package, model, three, vmc, limits):
         if not args.quiet:
             token = " (add ?token=TOKEN)" if args.token else ""
             vmc_text = f", VMC to {vmc[0]}:{vmc[1]}" if vmc else ""
+            vmc_text += "".join(f", {s.label} to {s.host}:{s.port}" for s in sinks)
             print(f"talkinghead serve: {package.speaker} at {server.url}{token}; publish to "
                   f"ws://{server.url[len('http://'):]}?role=publish{vmc_text}; Ctrl-C stops", flush=True)
         await stop.wait()

@@ -43,6 +43,8 @@ class LiveLinkSender:
     fps : int, the frame rate stamped on each packet
     """
 
+    label = "Live Link"
+
     def __init__(self, host, port, weights, *, subject="talkinghead", device_id="$talkinghead", fps=60):
         self.host, self.port = host, int(port)
         self.weights = weights

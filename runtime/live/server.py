@@ -123,13 +123,17 @@ class LiveServer:
         ``/three/``), or a base URL of those files; None: the page says it cannot show the head.
     vmc : (host, port), optional
         Also send every frame to this VMC receiver over UDP.
+    sinks : sequence, optional
+        More frame senders (``await start()``, ``send(alpha)``, ``close()``: a
+        :class:`runtime.live.vmc.VmcSender` with mapped weights, a
+        :class:`runtime.live.livelink.LiveLinkSender`), started after the port binds.
     limits : Limits
     origins : sequence of str, optional
         Browser origins (``http://host:port``) allowed besides the page's own; ``"*"``: any.
     """
 
     def __init__(self, package, *, model=None, host="127.0.0.1", port=8765, token=None, three=None, vmc=None,
-                 limits=Limits(), origins=()):
+                 limits=Limits(), origins=(), sinks=()):
         if token is not None and not str(token):
             raise InputError("token: expected a non-empty string, found ''")
         self.package = package
@@ -143,6 +147,7 @@ class LiveServer:
         self.codec = FrameCodec(package, clock=lambda: time.perf_counter() - self._started)
         self._vmc_endpoint = vmc
         self._vmc = None
+        self._sinks = list(sinks)
         self._server = None
         self._subscribers = set()
         self._counts = ServerStats()
@@ -176,6 +181,13 @@ class LiveServer:
                 self._vmc = None
                 await self.stop()
                 raise
+        for k, sink in enumerate(self._sinks):
+            try:
+                await sink.start()
+            except BaseException:
+                self._sinks = self._sinks[:k]
+                await self.stop()
+                raise
 
     async def stop(self):
         """Close every connection (code 1001, going away) and stop listening; idempotent."""
@@ -185,6 +197,8 @@ class LiveServer:
             await server.wait_closed()
         if self._vmc is not None:
             self._vmc.close()
+        for sink in self._sinks:
+            sink.close()
 
     async def wait_closed(self):
         """Return when the server has been stopped (by :meth:`stop` from another task)."""
@@ -255,6 +269,8 @@ class LiveServer:
         broadcast([q.connection for q in self._subscribers if q.offer(text)], text)
         if self._vmc is not None:
             self._vmc.send(alpha)
+        for sink in self._sinks:
+            sink.send(alpha)
         self._counts.frames += 1
 
     # ---------------------------------------------------------------------------------------

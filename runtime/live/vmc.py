@@ -31,8 +31,8 @@ BLEND_VAL = "/VMC/Ext/Blend/Val"
 BLEND_APPLY = "/VMC/Ext/Blend/Apply"
 
 
-def parse_endpoint(text):
-    """``HOST:PORT`` (``[IPv6]:PORT`` too) as (host, port); InputError naming what was found."""
+def parse_endpoint(text, option="--vmc", example="127.0.0.1:39539"):
+    """``HOST:PORT`` (``[IPv6]:PORT`` too) as (host, port); InputError naming the option and what was found."""
     host, sep, port = str(text).rpartition(":")
     host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
     try:
@@ -40,7 +40,7 @@ def parse_endpoint(text):
     except ValueError:
         number = -1
     if not sep or not host or not 0 < number < 65536:
-        raise InputError(f"--vmc: expected HOST:PORT such as 127.0.0.1:39539, found {text!r}")
+        raise InputError(f"{option}: expected HOST:PORT such as {example}, found {text!r}")
     return host, number
 
 
@@ -92,6 +92,8 @@ class VmcSender:
         alpha (P,) -> the values of ``names`` (:class:`runtime.rigs.output.BlendShapes`); None:
         :meth:`send` is given the values themselves.
     """
+
+    label = "VMC"
 
     def __init__(self, host, port, names, *, weights=None):
         self.host, self.port = host, int(port)

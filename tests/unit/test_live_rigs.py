@@ -138,3 +138,56 @@ def test_live_link_receiver_gets_61_values_and_the_head():
     assert values[17] == pytest.approx(0.3)                                  # JawOpen
     np.testing.assert_allclose(values[52:55], np.radians([-20.0, 10.0, 5.0]), rtol=1e-6)   # yaw, pitch, roll
     assert values[55:] == (0.0,) * 6
+
+
+def test_serve_sends_perfect_sync_and_live_link(tmp_path):
+    """``serve --vmc --blendshapes arkit --livelink`` as a user runs it: one published frame reaches
+    both UDP receivers on loopback, each in its own wire format; no calibration, one line."""
+    import json
+    import re
+    import subprocess
+    import sys
+
+    from websockets.asyncio.client import connect
+
+    from runtime.package import save_package
+    from talkinghead.cli import main
+
+    path = tmp_path / "arkit.cpkg"
+    save_package(arkit_package(), path)
+    receivers = []
+    for _ in range(2):
+        r = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        r.bind(("127.0.0.1", 0))
+        r.settimeout(10)
+        receivers.append(r)
+    vmc_port, llf_port = (r.getsockname()[1] for r in receivers)
+    process = subprocess.Popen([sys.executable, "-m", "talkinghead", "serve", str(path), "--port", "0",
+                                "--vmc", f"127.0.0.1:{vmc_port}", "--blendshapes", "arkit",
+                                "--livelink", f"127.0.0.1:{llf_port}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    try:
+        first = process.stdout.readline()
+        match = re.search(r"at http://127\.0\.0\.1:(\d+)/", first)
+        assert match, (first, process.stderr.read() if process.poll() is not None else "")
+        assert f"VMC to 127.0.0.1:{vmc_port}, Live Link to 127.0.0.1:{llf_port}" in first
+
+        async def publish():
+            async with connect(f"ws://127.0.0.1:{match.group(1)}/?role=publish") as publisher:
+                await publisher.recv()
+                await publisher.send(json.dumps({"t": 0.5, "alpha": {"jaw_open": 1.0, "lip_round": 0.6}}))
+                await asyncio.sleep(0.2)
+
+        asyncio.run(asyncio.wait_for(publish(), 60))
+        vmc, llf = (r.recv(65536) for r in receivers)
+    finally:
+        process.terminate()
+        process.communicate(timeout=60)
+        for r in receivers:
+            r.close()
+    values = {args[0]: args[1] for address, args in _osc_strings_and_floats(vmc) if address == "/VMC/Ext/Blend/Val"}
+    assert values["JawOpen"] == pytest.approx(0.3) and values["MouthFunnel"] == pytest.approx(0.3) and len(values) == 52
+    assert llf[0] == 6 and struct.unpack(">61f", llf[-244:])[17] == pytest.approx(0.3)
+    plain = tmp_path / "plain.cpkg"
+    save_package(make_package(), plain)
+    assert main(["serve", str(plain), "--port", "0", "--vmc", "127.0.0.1:9", "--blendshapes", "vrm"]) == 2
