@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from conformation.bones.ct import submesh
-from conformation.matching.matcher import match
+from conformation.registration import register
 
 __all__ = ["Normalised", "fov_planes", "cut_generic", "decimate", "normalise"]
 
@@ -160,20 +160,22 @@ def normalise(generic, target, *, planes=None, symmetric=True, linear="similarit
     """
     gv, gf = (np.asarray(generic[0], np.float64), np.asarray(generic[1], np.int64))
     tv, tf = (np.asarray(target[0], np.float64), np.asarray(target[1], np.int64))
+    # Each stage is a registration without landmarks (the matcher's global stages place the
+    # generic from ``initial``); its surface match carries the transform the next stage starts from.
     if not planes:
-        r = match((gv, gf), (tv, tf), symmetric=symmetric, linear=linear, levels=levels,
-                  cells=cells, initial=initial, iterations=iterations)
+        r = register((gv, gf), (tv, tf), symmetric=symmetric, linear=linear, levels=levels,
+                      cells=cells, initial=initial, iterations=iterations).match
         return Normalised(r.vertices, gf, np.ones(len(gv), bool),
                           {"stages": ["whole"], "whole": _summary(r), **_summary(r)})
     # Stage 0: global pose of the whole generic; points past the cut are left out by the
     # matcher's border test, so the missing part does not pull.
-    r0 = match((gv, gf), (tv, tf), symmetric=False, linear=linear, levels=0, initial=initial,
-               iterations=iterations)
+    r0 = register((gv, gf), (tv, tf), symmetric=False, linear=linear, levels=0, initial=initial,
+                   iterations=iterations).match
     aligned = r0.transform(gv)
     pv, pf, kept = cut_generic(aligned, gf, planes, margin=margin)
     # Stage 1: the partial generic (original coordinates) onto the partial surface.
-    r1 = match((gv[kept], pf), (tv, tf), symmetric=symmetric, linear=linear, levels=levels,
-               cells=cells, initial=r0.transform.matrix, iterations=iterations)
+    r1 = register((gv[kept], pf), (tv, tf), symmetric=symmetric, linear=linear, levels=levels,
+                   cells=cells, initial=r0.transform.matrix, iterations=iterations).match
     # Stage 2: the whole generic through the partial match's transform. It takes every
     # kept vertex exactly onto its matched position and continues the deformation smoothly
     # (C0 trilinear, decaying to the global map one lattice cell past the measured part).

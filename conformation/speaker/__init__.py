@@ -7,9 +7,10 @@ Rooms, in the order a build meets them:
   reader), :mod:`.generic` (the generic mesh, its UVs, texture and landmarks) and
   :mod:`.settings` (the build's settings and :class:`~.settings.BuildError`);
 - the model: :mod:`.articulation` (guided PCA), :mod:`.neutral` (the generic fitted through the
-  neutral frame's fleshpoints) with :mod:`.shell` (its edge-length-keeping energy) and
-  :mod:`.lips` (both sides' lip contours), :mod:`.transfer` (fleshpoints on the hi-def mesh and
-  the per-frame deformation), :mod:`.fdp` (the MPEG-4 feature points and FAPUs) and
+  neutral frame's fleshpoints; its edge-length-keeping energy is the registration's
+  ``StrainField``) with :mod:`.lips` (both sides' lip contours), :mod:`.transfer` (the
+  fleshpoints' surface and the regression of meshes on alpha; the places on the mesh and the
+  per-frame deformation are :mod:`conformation.registration`'s), :mod:`.fdp` (the MPEG-4 feature points and FAPUs) and
   :mod:`.textures` (the generic's own textures or a texture model fitted to the photos);
 - :mod:`.pipeline` (the build that composes them);
 - after the build: :mod:`.tracking` (alpha from new marker frames), :mod:`.evaluation`

@@ -20,7 +20,7 @@ import numpy as np
 
 from conformation.matching.matcher import similarity_from_pairs
 from conformation.speaker.sessions import rigid_fit
-from conformation.speaker.transfer import place
+from conformation.registration import place
 
 __all__ = ["cross_validate", "lip_redness_contrast", "marker_errors", "mocap_frames", "region_errors",
            "session_frames", "upper_face_distortion"]

@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
-from conformation.speaker.transfer import weld
+from conformation.registration import weld
 
 __all__ = ["LipContour", "SessionContour", "generic_lip_contour", "lip_sides", "session_lip_contour",
            "welded_normals"]

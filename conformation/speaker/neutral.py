@@ -18,7 +18,7 @@ barycentric coordinates, and the mesh is deformed so that each place lands on it
   of the mesh facing the fleshpoint surface (not the inside of the mouth, the nostrils or an
   eyeball), a lip marker on its own lip only.
 
-The deformation (:class:`conformation.speaker.shell.StrainField`) keeps the scan's edge lengths
+The deformation (:class:`conformation.registration.StrainField`) keeps the scan's edge lengths
 as far as the fleshpoints allow, with the pairing near-hard, so the places are interpolated (the
 fit's residual is reported) and the scan is stretched only where the fleshpoints ask for it; its
 bending weight grows away from the face's fleshpoints, so the few skull markers move the scalp
@@ -32,9 +32,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from conformation.registration import (
+    StrainField,
+    facing_faces,
+    facing_vertices,
+    locate,
+    place,
+    vertex_locations,
+    weld,
+)
 from conformation.speaker.lips import generic_lip_contour, lip_sides, session_lip_contour
-from conformation.speaker.shell import StrainField
-from conformation.speaker.transfer import locate, place, triangulate_fleshpoints, vertex_locations, weld
+from conformation.speaker.transfer import triangulate_fleshpoints
 
 __all__ = ["NeutralFit", "facing_faces", "facing_vertices", "fit_neutral"]
 
@@ -71,45 +79,6 @@ class NeutralFit:
     contour: object = None
 
 
-def facing_vertices(vertices, faces, surf_points, surf_faces, within):
-    """Vertices (bool mask) within ``within`` mm of the surface whose closest point is a proper
-    projection (not on its border) and whose normal faces the same way."""
-    from conformation.matching.distance import ExactSurface, face_normals
-
-    # Only vertices inside the surface's box grown by ``within`` can be that close.
-    lo, hi = surf_points.min(axis=0) - within, surf_points.max(axis=0) + within
-    near = np.flatnonzero(((vertices >= lo) & (vertices <= hi)).all(axis=1))
-    out = np.zeros(len(vertices), dtype=bool)
-    if len(near) == 0:
-        return out
-    c = ExactSurface(surf_points, surf_faces).query(vertices[near])
-    d = vertices[near] - c.points
-    dist = np.linalg.norm(d, axis=1)
-    along = np.abs(np.einsum("ij,ij->i", d, c.normals))
-    proper = (dist < 1e-9) | (along >= 0.8 * dist)
-    vn = np.zeros_like(vertices)
-    fn = face_normals(vertices, faces)
-    for k in range(3):
-        np.add.at(vn, faces[:, k], fn)
-    same_way = np.einsum("ij,ij->i", vn[near], c.normals) > 0
-    out[near] = (dist < within) & proper & same_way
-    return out
-
-
-def facing_faces(vertices, faces, surf_points, surf_faces, cos_min=0.5, among=None):
-    """Faces (bool) whose normal is within arccos(cos_min) of the surface normal nearest them
-    (only those of ``among``, a bool mask, are looked at when given)."""
-    from conformation.matching.distance import ExactSurface, face_normals
-
-    idx = np.arange(len(faces)) if among is None else np.flatnonzero(among)
-    out = np.zeros(len(faces), dtype=bool)
-    if len(idx) == 0:
-        return out
-    c = ExactSurface(surf_points, surf_faces).query(vertices[faces[idx]].mean(axis=1))
-    out[idx] = np.einsum("ij,ij->i", face_normals(vertices, faces[idx]), c.normals) >= cos_min
-    return out
-
-
 def fit_neutral(vertices, faces, landmarks, session, *, strain=3e-3, mu=3e-5, lam=3e-4, eps=3e-7, far_mm=15.0,
                 rounds=4, facing_mm=12.0, max_edge_ratio=3.0, contour=True):
     """Fit the generic to the neutral frame's fleshpoints (module docstring).
@@ -121,7 +90,7 @@ def fit_neutral(vertices, faces, landmarks, session, *, strain=3e-3, mu=3e-5, la
     landmarks : dict, landmark name -> vertex index of the generic
     session : conformation.speaker.sessions.Session
     strain, mu, lam, eps : float, weights of the deformation's strain, bending, membrane and
-        rest terms, the pairing's weight being 1 (:class:`conformation.speaker.shell.StrainField`)
+        rest terms, the pairing's weight being 1 (:class:`conformation.registration.StrainField`)
     far_mm : float or None, the distance from the face's fleshpoints over which the bending
         weight grows (None: uniform)
     rounds : int, closest-point rounds (at least 1); after the last solve the points placed by

@@ -2,7 +2,8 @@
 
 ``build_session(session, generic)`` runs guided PCA on the session's fleshpoints
 (:mod:`conformation.speaker.articulation`), matches the generic mesh to the neutral frame and
-follows every frame (:mod:`conformation.speaker.transfer`), regresses the mesh on the frames'
+follows every frame (:mod:`conformation.registration`: the landmark similarity
+and the frame deformer), regresses the mesh on the frames'
 alpha, adds the package's textures (:mod:`conformation.speaker.textures`) and returns the package
 with everything it was made from in its provenance. The report is
 :mod:`conformation.speaker.report`, tracking of new frames :mod:`conformation.speaker.tracking`.
@@ -15,20 +16,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from conformation.registration import FrameDeformer, RegistrationError, place, register
 from conformation.speaker.articulation import ArticulationModel, guided_pca
 from conformation.speaker.fdp import speaker_mpeg4
 from conformation.speaker.generic import Generic
 from conformation.speaker.sessions import Session
 from conformation.speaker.settings import BUILDER, BuildError, BuildSettings
-from conformation.speaker.neutral import facing_vertices, fit_neutral
+from conformation.speaker.neutral import fit_neutral
 from conformation.speaker.textures import package_textures
 from conformation.speaker.tracking import quadratic_terms, regularised_alpha, tracking_statistics
-from conformation.speaker.transfer import (
-    FrameDeformer,
-    extend_displacements,
-    place,
-    triangulate_fleshpoints,
-)
+from conformation.speaker.transfer import triangulate_fleshpoints
 
 __all__ = ["BuildResult", "build_session"]
 
@@ -79,23 +76,6 @@ def _progress(quiet, total):
     return progress_bar(total=total, desc="build", unit="step", quiet=quiet)
 
 
-def _submesh(vertices, faces, mask):
-    keep = mask[faces].all(axis=1)
-    used = np.unique(faces[keep])
-    index = -np.ones(len(vertices), dtype=np.int64)
-    index[used] = np.arange(len(used))
-    if len(used) < 10:
-        raise BuildError(f"only {len(used)} generic vertices face the fleshpoint surface: check the landmarks "
-                         "(they place the generic mesh on the session)")
-    return vertices[used], index[faces[keep]], used
-
-
-def _similarity(p, q):
-    from conformation.matching.matcher import similarity_from_pairs
-
-    return similarity_from_pairs(p, q, scale=True)
-
-
 def _add_organs(package, model, session, summary):
     """The speech organs, fitted after M and A exist (a session without jaw points or mouth
     landmarks gets none, and a note says why)."""
@@ -135,7 +115,6 @@ def build_session(session: Session, generic: Generic, *, settings=None, quiet=Tr
     -------
     BuildResult
     """
-    from conformation.matching.matcher import match
     from runtime.package import PARAMETER_DESCRIPTIONS, ConformationPackage, MarkerModel, Parameter
 
     settings = settings or BuildSettings()
@@ -162,29 +141,25 @@ def build_session(session: Session, generic: Generic, *, settings=None, quiet=Tr
     neutral = session.neutral_points
     lab_pos = {s: i for i, s in enumerate(session.labels)}
     target_lm = {n: neutral[lab_pos[session.landmarks[n]]] for n in pairs}
-    sim = _similarity(generic.vertices[[generic.landmarks[n] for n in pairs]], np.array([target_lm[n] for n in pairs]))
-    scale = float(np.cbrt(np.linalg.det(sim[:3, :3])))
-    gv = placed = generic.vertices @ sim[:3, :3].T + sim[:3, 3]
-    if settings.levels > 0:
-        # The matching's lattice first (asked for): only the generic's part facing the
-        # fleshpoint surface takes part (ears, the mouth's inside and the back of the head would
-        # be pulled onto the face patch); the transform found then moves every vertex, its
-        # free-form part extended smoothly beyond the matched part.
-        surf_points = neutral[model_idx]
-        surf_faces = triangulate_fleshpoints(surf_points, max_edge_ratio=settings.max_edge_ratio)
-        part = facing_vertices(gv, generic.faces, surf_points, surf_faces, settings.facing_mm)
-        sub_v, sub_f, used = _submesh(gv, generic.faces, part)
-        result = match((sub_v, sub_f), (surf_points, surf_faces),
-                       source_landmarks={n: gv[i] for n, i in generic.landmarks.items()},
-                       target_landmarks=target_lm, symmetric=settings.symmetric, rw=settings.rw,
-                       linear=settings.linear, levels=settings.levels, iterations=settings.iterations)
-        linear = result.transform.linear(gv)
-        gv = linear + extend_displacements(gv, generic.faces, used, result.vertices - linear[used],
-                                           mu=settings.mu, eps=settings.eps, laplacian=settings.laplacian)
-        match_summary = {k: v for k, v in result.report.to_dict().items()
-                         if k in ("source_to_target", "target_to_source", "landmarks", "seconds")}
-    else:
-        match_summary = None
+    surf_points = neutral[model_idx]
+    # The matching's lattice only when asked for: then only the generic's part facing the
+    # fleshpoint surface takes part (ears, the mouth's inside and the back of the head would be
+    # pulled onto the face patch), and the transform found moves every vertex, its free-form
+    # part extended smoothly beyond the matched part.
+    target = (surf_points, triangulate_fleshpoints(surf_points, max_edge_ratio=settings.max_edge_ratio)
+              if settings.levels > 0 else None)
+    try:
+        reg = register((generic.vertices, generic.faces), target, (generic.landmarks, target_lm),
+                       levels=settings.levels if settings.levels > 0 else None,
+                       facing_mm=settings.facing_mm if settings.levels > 0 else None, linear=settings.linear,
+                       symmetric=settings.symmetric, rw=settings.rw, iterations=settings.iterations, mu=settings.mu,
+                       eps=settings.eps, laplacian=settings.laplacian, where=str(session.root))
+    except RegistrationError as error:
+        raise BuildError(str(error)) from None
+    scale, gv, placed = reg.scale, reg.vertices, reg.placed
+    match_summary = None if reg.match is None else {
+        k: v for k, v in reg.match.report.to_dict().items()
+        if k in ("source_to_target", "target_to_source", "landmarks", "seconds")}
     # Every fleshpoint placed on the generic and the generic deformed through them.
     fit = fit_neutral(gv, generic.faces, generic.landmarks, session, strain=settings.neutral_strain,
                       mu=settings.neutral_mu, lam=settings.neutral_lam, eps=settings.neutral_eps,

@@ -36,7 +36,7 @@ def _credit(mesh_path):
 def fleshpoint_errors(result):
     """Mean distance (N,) per session point between the package's placed fleshpoint at each
     training frame's alpha and the measured one, mm (the build's own frames)."""
-    from conformation.speaker.transfer import place
+    from conformation.registration import place
 
     package, session = result.package, result.session
     loc = np.array([package.fleshpoints[s] for s in session.labels], dtype=np.float64)
@@ -60,7 +60,7 @@ def render_figures(result, *, size=(320, 320), sd=2.0, backend="auto"):
     dict section -> dict view -> list of (caption, (H, W, 3) uint8)
     """
     from conformation.speaker.figures import error_colours, face_box, face_shots, static_package
-    from conformation.speaker.transfer import place
+    from conformation.registration import place
 
     package, session = result.package, result.session
     skull = set(session.skull)

@@ -36,7 +36,7 @@ class BuildSettings:
     neutral_eps: float = 3e-7
     neutral_far_mm: float | None = 15.0   # bending grows over this distance from the face's fleshpoints
     neutral_rounds: int = 4
-    # The per-frame deformation (conformation.speaker.transfer.FrameDeformer), pairing weight 1:
+    # The per-frame deformation (conformation.registration.FrameDeformer), pairing weight 1:
     # near-hard, so every frame's mesh meets its fleshpoints (the lip contour's among them),
     # with a membrane term that keeps the mouth's inside between the lips that carry it.
     mu: float = 3e-3                # bending weight (cotangent)

@@ -65,14 +65,14 @@ def photo_meshes(session, mean, deformer, frames):
     ----------
     session : Session
     mean : (V, 3) float64, the package's mean face, mm
-    deformer : conformation.speaker.transfer.FrameDeformer
+    deformer : conformation.registration.FrameDeformer
     frames : (N,) int, motion-capture frames
 
     Returns
     -------
     (N, V, 3) float64, mm
     """
-    from conformation.speaker.transfer import place
+    from conformation.registration import place
 
     frames = np.asarray(frames, dtype=np.int64)
     disp = session.points[frames] - place(mean, deformer.faces, deformer.triangles, deformer.barycentric)[None]

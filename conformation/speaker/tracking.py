@@ -26,7 +26,7 @@ import numpy as np
 from conformation.speaker.articulation import guided_scores
 from conformation.speaker.sessions import fill_gaps, remove_head_motion
 from conformation.speaker.settings import BuildError
-from conformation.speaker.transfer import place
+from conformation.registration import place
 
 __all__ = ["TrackWarning", "quadratic_terms", "regularised_alpha", "track_mocap", "tracking_statistics"]
 

@@ -17,7 +17,7 @@ from conformation.speaker.mocap import read_mocap
 from conformation.phantom.head import make_phantom
 from conformation.phantom.session import write_phantom_session
 from conformation.speaker.sessions import SessionError, load_session
-from conformation.speaker.transfer import place
+from conformation.registration import place
 from runtime.package import PARAMETER_NAMES, load_package, save_package
 from runtime.parameters import HEAD_CHANNELS
 

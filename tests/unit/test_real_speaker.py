@@ -144,3 +144,26 @@ def test_mpeg4_layer_and_fap_streams_play(built):
     values[1, 2] = 300.0
     track = faps_to_track(FapStream(fps=25.0, mask=mask, values=values), pk)
     assert track.values[1, 0] > track.values[0, 0] + 0.5          # the jaw opens
+
+
+@pytest.mark.parametrize("face, landmark_mm", [("neutral", 0.6), ("mean", 1.2)])
+def test_the_face_cap_rig_s_head_registers_onto_the_speaker(built, face, landmark_mm):
+    """The call the ARKit calibration and ``adapt`` make: a rig's neutral head (glTF, metres) onto a
+    speaker's face (mm), from the 23 landmarks both name, with the matcher's lattice."""
+    import json
+
+    import trimesh
+
+    from conformation.registration import register
+
+    rig = DATA / "facecap-rig"
+    if not (rig / "facecap-rig.glb").is_file():
+        pytest.skip(f"{rig} is absent (CI provides ../shared/data)")
+    head = trimesh.load(str(rig / "facecap-rig.glb"), process=False).geometry["head"]
+    marks = json.loads((rig / "landmarks.json").read_text())["landmarks"]
+    pk = built[0].package
+    target = pk.articulate(np.asarray(pk.provenance["neutral_alpha"])) if face == "neutral" else pk.mean
+    r = register((head.vertices, head.faces), (target, pk.faces), (marks, pk.landmarks), levels=3)
+    assert len(r.pairs) == 23 and 900 < r.scale < 1100                 # metres onto mm, about the same head
+    assert np.mean(list(r.landmark_errors.values())) < landmark_mm
+    assert r.residual.mean() < 1.0 and r.triangles.shape == (len(head.vertices),)

@@ -4,8 +4,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from conformation.speaker.shell import StrainField
-from conformation.speaker.transfer import locate, place
+from conformation.registration import StrainField
+from conformation.registration import locate, place
 
 
 def _dome(n=14):

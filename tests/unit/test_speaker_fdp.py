@@ -9,7 +9,7 @@ from conformation.phantom.head import make_phantom
 from conformation.speaker.fdp import LANDMARK_FDP, annotation_path, read_fdp_annotation, speaker_mpeg4
 from conformation.speaker.lips import SessionContour
 from conformation.speaker.settings import BuildError
-from conformation.speaker.transfer import vertex_locations
+from conformation.registration import vertex_locations
 
 
 @pytest.fixture(scope="module")

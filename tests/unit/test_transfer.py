@@ -2,13 +2,8 @@
 
 import numpy as np
 
-from conformation.speaker.transfer import (
-    FrameDeformer,
-    locate,
-    place,
-    regress_model,
-    triangulate_fleshpoints,
-)
+from conformation.registration import FrameDeformer, locate, place
+from conformation.speaker.transfer import regress_model, triangulate_fleshpoints
 
 
 def _grid(n=12):

@@ -23,7 +23,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from conformation.speaker.transfer import _laplacian, weld
+from conformation.registration.laplacian import laplacian as mesh_laplacian
+from conformation.registration.surface import weld
 
 __all__ = ["StrainField"]
 
@@ -48,7 +49,7 @@ class StrainField:
         n = len(uniq)
         f = self._unweld[np.asarray(faces)]
         f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
-        lap, stiffness = _laplacian(v[uniq], f, n, laplacian)
+        lap, stiffness = mesh_laplacian(v[uniq], f, n, laplacian)
         edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
         vec = v[uniq][edges[:, 1]] - v[uniq][edges[:, 0]]
         unit = vec / np.maximum(np.linalg.norm(vec, axis=1, keepdims=True), 1e-12)
