@@ -431,5 +431,5 @@ REGISTRY = (
     _lazy("cmd_mpeg4", "register_convert"), _lazy("cmd_mpeg4", "register_export"), register_match,
     _lazy("cmd_shapes", "register_ct"), _lazy("cmd_shapes", "register_shapes"), register_diff,
     _lazy("cmd_speech", "register_say"), _lazy("cmd_speech", "register_lipsync"),
-    _lazy("batch.cli", "register_batch"),
+    _lazy("batch.cli", "register_batch"), _lazy("cmd_adapt", "register_adapt"),
 )

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["fleshpoint_errors", "render_figures", "write_report"]
+__all__ = ["fleshpoint_errors", "png_data_uri", "render_figures", "write_report"]
 
 
-def _png_data_uri(image):
+def png_data_uri(image):
     """A PNG data URI of an image (through render.images, which writes files only)."""
     import tempfile
 
@@ -161,7 +161,7 @@ def write_report(result, path, *, figures=True, backend="auto"):
             for view, shots in views.items():
                 parts.append(f"<h3>{view}</h3><div>")
                 for caption, image in shots:
-                    parts.append(f"<figure><img src='{_png_data_uri(image)}' width=240><figcaption>"
+                    parts.append(f"<figure><img src='{png_data_uri(image)}' width=240><figcaption>"
                                  f"{html.escape(caption)}</figcaption></figure>")
                 parts.append("</div>")
     shown = s
