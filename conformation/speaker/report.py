@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["fleshpoint_errors", "render_figures", "write_report"]
+__all__ = ["fleshpoint_errors", "png_data_uri", "render_figures", "write_report"]
 
 
-def _png_data_uri(image):
+def png_data_uri(image):
     """A PNG data URI of an image (through render.images, which writes files only)."""
     import tempfile
 
@@ -36,7 +36,7 @@ def _credit(mesh_path):
 def fleshpoint_errors(result):
     """Mean distance (N,) per session point between the package's placed fleshpoint at each
     training frame's alpha and the measured one, mm (the build's own frames)."""
-    from conformation.speaker.transfer import place
+    from conformation.registration import place
 
     package, session = result.package, result.session
     loc = np.array([package.fleshpoints[s] for s in session.labels], dtype=np.float64)
@@ -60,7 +60,7 @@ def render_figures(result, *, size=(320, 320), sd=2.0, backend="auto"):
     dict section -> dict view -> list of (caption, (H, W, 3) uint8)
     """
     from conformation.speaker.figures import error_colours, face_box, face_shots, static_package
-    from conformation.speaker.transfer import place
+    from conformation.registration import place
 
     package, session = result.package, result.session
     skull = set(session.skull)
@@ -161,7 +161,7 @@ def write_report(result, path, *, figures=True, backend="auto"):
             for view, shots in views.items():
                 parts.append(f"<h3>{view}</h3><div>")
                 for caption, image in shots:
-                    parts.append(f"<figure><img src='{_png_data_uri(image)}' width=240><figcaption>"
+                    parts.append(f"<figure><img src='{png_data_uri(image)}' width=240><figcaption>"
                                  f"{html.escape(caption)}</figcaption></figure>")
                 parts.append("</div>")
     shown = s
