@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from conformation.calibration.placement import place_rig
-from conformation.speaker.transfer import locate, place, vertex_locations
+from conformation.registration import locate, place, vertex_locations
 from runtime.package import Calibration
 from runtime.rigs.names import scheme_of
 from runtime.rigs.solve import bounded_least_squares, weights_from_alpha

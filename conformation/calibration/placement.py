@@ -1,9 +1,6 @@
-"""The rig's neutral head placed on the speaker: a similarity from shared landmarks, then each rig
-vertex's closest place on the speaker's mean face.
-
-This is the step the project's registration (``conformation.registration.register``) takes
-over once it lands; until then the landmark similarity and :func:`conformation.speaker.transfer.locate`
-do it.
+"""The rig's neutral head placed on the speaker: the project's registration
+(:func:`conformation.registration.register`: the similarity of the shared landmarks), refined on
+the speaker's still fleshpoints, then each rig vertex's closest place on the speaker's mean face.
 """
 
 from __future__ import annotations
@@ -13,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from conformation.matching.matcher import similarity_from_pairs
-from conformation.speaker.transfer import locate, place
+from conformation.registration import RegistrationError, locate, place, register
 from runtime.errors import InputError
 
 __all__ = ["CalibrationInputError", "Placement", "place_rig"]
@@ -95,14 +92,14 @@ def place_rig(rig_vertices, rig_faces, rig_landmarks, package, *, refine=200, st
             + (f" ({', '.join(shared)})" if shared else ""))
     rig = np.asarray(rig_vertices, dtype=np.float64)
     mean = np.asarray(package.mean, dtype=np.float64)
-    p = rig[[rig_landmarks[n] for n in shared]]
-    q = mean[[package.landmarks[n] for n in shared]]
-    m = similarity_from_pairs(p, q)
-    scale = float(np.cbrt(np.linalg.det(m[:3, :3])))
-    rotation = m[:3, :3] / scale
-    translation = m[:3, 3].copy()
-    residual = np.linalg.norm(p @ m[:3, :3].T + translation - q, axis=1)
     faces = np.asarray(package.faces)
+    try:
+        registration = register((rig, np.asarray(rig_faces)), (mean, faces), (rig_landmarks, package.landmarks),
+                                where=where)
+    except RegistrationError as error:
+        raise CalibrationInputError(str(error)) from None
+    m = registration.similarity
+    residual = np.array(list(registration.landmark_errors.values()))
     # Landmarks on two different heads disagree by millimetres (a tragion, the top of the head).
     # The speaker's still points (its skull markers, and fleshpoints no parameter moves by
     # more than still_mm) are measured skin that does not change with expression: closest-point
