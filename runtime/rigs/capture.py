@@ -18,11 +18,12 @@ import numpy as np
 
 from runtime.camera import pose_matrix
 from runtime.rigs.livelink import LiveLinkCapture
+from runtime.rigs.names import ARKIT, livelink_name
 from runtime.rigs.output import BlendShapes, CalibrationMissing, arkit_columns
 from runtime.rigs.solve import alpha_from_weights
 from runtime.timeline import Track
 
-__all__ = ["capture_to_track", "head_angles", "read_capture_track", "rig_rotation", "track_to_capture"]
+__all__ = ["capture_to_track", "head_angles", "read_capture_track", "rig_rotation", "track_to_capture", "write_weights"]
 
 _HEAD = ("head_pitch", "head_yaw", "head_roll")
 
@@ -112,3 +113,45 @@ def read_capture_track(path, package, *, fps=None):
         raise CalibrationMissing(f"{path}: a Live Link Face take becomes a track through a package calibrated "
                                  "against an ARKit rig (talkinghead calibrate): give one")
     return capture_to_track(read_livelink_csv(path, fps=fps), package, where=str(path))
+
+
+def write_weights(track, package, path, scheme, *, where="package"):
+    """Write a track's frames as an avatar's weights, atomically.
+
+    ``arkit``: Live Link Face's CSV (:func:`runtime.rigs.capture.track_to_capture`, head angles
+    from the head-pose channels). ``oculus``, ``vrm``: ``time,<names...>`` CSV, one row per
+    sample, weights in [0, 1].
+
+    Parameters
+    ----------
+    track : Track on the package (:func:`runtime.tracks.map_to_package`)
+    package : ConformationPackage with a calibration
+    path : str or Path
+    scheme : 'arkit', 'oculus' or 'vrm'
+
+    Returns
+    -------
+    tuple of str, the weights' names
+    """
+    import csv
+    import io
+
+    from runtime.atomic import atomic_path
+    from runtime.rigs.livelink import write_livelink_csv
+
+    if scheme == "arkit":
+        write_livelink_csv(track_to_capture(track, package, where=where), path)
+        return tuple(livelink_name(n) for n in ARKIT)
+    shapes = BlendShapes(package, scheme, where=where)
+    alpha = np.stack([track.column(n) if n in track.parameters else np.zeros(track.n_samples)
+                      for n in package.parameter_names], axis=1)
+    weights = shapes(alpha)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(("time",) + shapes.names)
+    for t, row in zip(np.asarray(track.times).tolist(), weights):
+        writer.writerow([repr(t)] + [f"{v:.6f}" for v in row])
+    with atomic_path(path, suffix=".tmp") as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="") as f:
+            f.write(buf.getvalue())
+    return shapes.names

@@ -20,7 +20,7 @@ from runtime.rigs.names import ARKIT, OCULUS_VISEMES, VRM_PRESETS, arkit_name, c
 from runtime.rigs.solve import weights_from_alpha
 from runtime.rigs.visemes import viseme_weights
 
-__all__ = ["BLENDSHAPE_SCHEMES", "BlendShapes", "CalibrationMissing", "arkit_columns", "write_weights"]
+__all__ = ["BLENDSHAPE_SCHEMES", "BlendShapes", "CalibrationMissing", "arkit_columns"]
 
 BLENDSHAPE_SCHEMES = ("arkit", "vrm", "oculus", "parameters")
 
@@ -101,45 +101,3 @@ class BlendShapes:
             _, out = viseme_weights(self.calibration, self.rig_weights(frames), self.scheme)
         return out[0] if a.ndim == 1 else out
 
-
-def write_weights(track, package, path, scheme, *, where="package"):
-    """Write a track's frames as an avatar's weights, atomically.
-
-    ``arkit``: Live Link Face's CSV (:func:`runtime.rigs.capture.track_to_capture`, head angles
-    from the head-pose channels). ``oculus``, ``vrm``: ``time,<names...>`` CSV, one row per
-    sample, weights in [0, 1].
-
-    Parameters
-    ----------
-    track : Track on the package (:func:`runtime.tracks.map_to_package`)
-    package : ConformationPackage with a calibration
-    path : str or Path
-    scheme : 'arkit', 'oculus' or 'vrm'
-
-    Returns
-    -------
-    tuple of str, the weights' names
-    """
-    import csv
-    import io
-
-    from runtime.atomic import atomic_path
-    from runtime.rigs.capture import track_to_capture
-    from runtime.rigs.livelink import write_livelink_csv
-
-    if scheme == "arkit":
-        write_livelink_csv(track_to_capture(track, package, where=where), path)
-        return tuple(livelink_name(n) for n in ARKIT)
-    shapes = BlendShapes(package, scheme, where=where)
-    alpha = np.stack([track.column(n) if n in track.parameters else np.zeros(track.n_samples)
-                      for n in package.parameter_names], axis=1)
-    weights = shapes(alpha)
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(("time",) + shapes.names)
-    for t, row in zip(np.asarray(track.times).tolist(), weights):
-        writer.writerow([repr(t)] + [f"{v:.6f}" for v in row])
-    with atomic_path(path, suffix=".tmp") as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="") as f:
-            f.write(buf.getvalue())
-    return shapes.names
