@@ -98,3 +98,21 @@ def test_threejs_reads_the_influences_by_name(exported, tmp_path):
     q = np.array(result["frames"][0]["nodes"]["root"])
     np.testing.assert_allclose(q, [0, np.sin(np.radians(5)), 0, np.cos(np.radians(5))], atol=1e-6)
     np.testing.assert_allclose(result["frames"][1]["nodes"]["root"], [0, 0, 0, 1], atol=1e-6)
+
+
+def test_our_speaker_with_the_arkit_shapes_passes_the_validator(tmp_path):
+    _node_modules("gltf-validator")
+    from render.avatar import morph_mesh, read_avatar, speaker_with_shapes
+    from render.gltf import glb_bytes
+
+    package = calibrated()
+    rng = np.random.default_rng(0)
+    package.calibration.shapes = rng.normal(size=package.calibration.shapes.shape).astype(np.float32)
+    path = tmp_path / "speaker.glb"
+    path.write_bytes(speaker_with_shapes(package, glb_bytes(package)))
+    run = subprocess.run(["node", str(EXAMPLE / "validate.mjs"), str(path)], capture_output=True, text=True, timeout=120)
+    report = json.loads(run.stdout)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    mesh = morph_mesh(read_avatar(path))
+    assert mesh.names == list(package.parameter_names) + ["jawOpen", "mouthSmileLeft"]
+    np.testing.assert_allclose(mesh.deltas[-1], package.calibration.shapes[1] * 1e-3, atol=1e-7)
