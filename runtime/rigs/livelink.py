@@ -133,9 +133,9 @@ def read_livelink_csv(path, *, fps=None):
     ----------
     path : str or Path
     fps : float, optional
-        The take's frame rate. Default: the smallest standard rate (24, 25, 30, 48, 50, 60,
-        120) above every frame number the timecodes hold (a take under a second long that
-        never passes frame 29 reads at 30).
+        The take's frame rate (the CSV does not say it). Default: for a take that passes a
+        whole second, the smallest standard rate (24, 25, 30, 48, 50, 60, 120) above every frame
+        number its timecodes hold; a shorter take reads at 60, Live Link Face's own rate.
 
     Returns
     -------
@@ -210,7 +210,10 @@ def read_livelink_csv(path, *, fps=None):
             values[i, k] = value
     if fps is None:
         top = max(frame for _, (_, frame) in stamps)
-        fps = next((r for r in _STANDARD_RATES if r > top), int(math.floor(top)) + 1)
+        if len({whole for _, (whole, _) in stamps}) > 1:
+            fps = next((r for r in _STANDARD_RATES if r > top), int(math.floor(top)) + 1)
+        else:
+            fps = max(60, int(math.floor(top)) + 1)
     # Relative to the first frame before dividing, so times keep their precision at any hour.
     first_whole, first_frame = stamps[0][1]
     times = np.array([(whole - first_whole) + (frame - first_frame) / fps for _, (whole, frame) in stamps])
