@@ -76,13 +76,3 @@ def run_calibrate(args):
     print(f"wrote {args.output}: {c.method} calibration against {c.rig.get('file')} mesh {c.rig.get('mesh')!r} "
           f"({c.scheme}, {len(c.names)} shapes); fit residual {c.residual_mm:.2f} mm")
 
-
-def calibration_lines(calibration):
-    """What ``info`` prints about a package's calibration (lines, indented by the caller)."""
-    if calibration is None:
-        return []
-    c = calibration
-    rig = ", ".join(f"{k} {v}" for k, v in c.rig.items()) or "unrecorded"
-    names = ", ".join(c.names[:6]) + (" ..." if len(c.names) > 6 else "")
-    return [f"calibration {c.scheme}, {len(c.names)} shapes ({names}); {c.method} fit, residual {c.residual_mm:.2f} mm",
-            f"  rig         {rig}"]
