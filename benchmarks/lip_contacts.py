@@ -1,8 +1,8 @@
 """Lips that close: the bilabial inner-lip gap with the contacts against the plain blend.
 
 For each utterance, the timed phones become a track the way ``say`` and ``play --phonemes`` make
-it (:func:`runtime.phonemes.segments_track`, 200 samples/s so a midpoint is not rounded to a
-frame), once with the lip contacts (:mod:`runtime.contacts`: the package's mouth feature points
+it (:func:`runtime.lipsync.phonemes.segments_track`, 200 samples/s so a midpoint is not rounded to a
+frame), once with the lip contacts (:mod:`runtime.lipsync.contacts`: the package's mouth feature points
 given) and once as the plain dominance blend a user without them gets (no feature points). At
 each phone's midpoint the inner-lip gap is the 3-D distance between FDP 2.2 and 2.3 on the
 phantom; the bilabial criterion is the largest gap at a /p b m/ over the median gap at the
@@ -27,8 +27,8 @@ import numpy as np
 
 from conformation.phantom.fdp import with_mpeg4
 from conformation.phantom.head import phantom_package
-from runtime.contacts import CONTACTS
-from runtime.phonemes import phone_segments, read_phonemes, segments_track
+from runtime.lipsync.contacts import CONTACTS
+from runtime.lipsync.phonemes import phone_segments, read_phonemes, segments_track
 from speech.espeak import synthesise
 
 from _common import DATA, SENTENCES, machine_line

@@ -34,7 +34,7 @@ import time
 import numpy as np
 from _common import load_package, machine_line
 
-from runtime import model
+from runtime.geometry import model
 from runtime.renderer import Renderer
 
 

@@ -82,7 +82,7 @@ def queue_lines(lines):
 
 def main(argv=None):
     args = create_parser().parse_args(argv)
-    from runtime.player import LineParser, StreamPlayer
+    from runtime.live.player import LineParser, StreamPlayer
     from talkinghead.playback import View
 
     print(machine_line() + " (before the run)")

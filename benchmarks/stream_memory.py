@@ -79,7 +79,7 @@ def lines(n, names, seed):
 def main(argv=None):
     args = create_parser().parse_args(argv)
     from render.video import VideoWriter
-    from runtime.player import LineParser, StreamPlayer
+    from runtime.live.player import LineParser, StreamPlayer
     from talkinghead.playback import View
 
     print(machine_line() + " (before the run)")

@@ -35,7 +35,7 @@ import numpy as np
 
 from runtime.atomic import atomic_path
 from runtime.errors import InputError
-from runtime.model import blend_textures, texture_weights, vertex_normals
+from runtime.geometry.model import blend_textures, texture_weights, vertex_normals
 from runtime.tracks import head_pose_centre, map_to_package, split_head_pose
 
 __all__ = ["GENERATOR", "GltfError", "glb_bytes", "pose_quaternions", "read_glb", "write_glb"]

@@ -1,7 +1,7 @@
 """The independent reference: the CPU-articulated mesh rendered through pyrender.
 
 The runtime articulates on the GPU; here the same package is articulated by
-:func:`runtime.model.articulate` in numpy and drawn by pyrender with the same camera (the
+:func:`runtime.geometry.model.articulate` in numpy and drawn by pyrender with the same camera (the
 camera's view and projection are converted, not re-derived), so a disagreement in silhouette or
 depth points at the runtime's shaders, not at a shared bug.
 
@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from runtime import model
+from runtime.geometry import model
 from runtime.camera import Camera, articulation_bounds, preset_camera
 
 PLATFORMS = ("egl", "osmesa")

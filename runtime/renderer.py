@@ -1,7 +1,7 @@
 """Real-time renderer: GPU articulation, exact deforming normals and texture blending (moderngl).
 
 :class:`Renderer` is a thin front over the rooms of :mod:`runtime.gl`: it checks its inputs,
-owns the context and composes the passes. M, A, the normal polynomial (:mod:`runtime.normals`)
+owns the context and composes the passes. M, A, the normal polynomial (:mod:`runtime.geometry.normals`)
 and the K textures are uploaded once; per frame only alpha (P floats), the normal polynomial's
 monomials of alpha, the K texture weights and the head pose go to the GPU. A frame is:
 
@@ -9,7 +9,7 @@ monomials of alpha, the K texture weights and the head pose go to the GPU. A fra
    ``P(alpha) = M + sum_k alpha_k A_k`` (Eq. 4) and the exact area-weighted normal, into a
    vertex buffer; skipped when alpha did not change;
 2. texture blend (:mod:`runtime.gl.blending`, ``per_texel`` only): ``sum_k w_k T_k`` with
-   ``runtime.model.texture_weights``, at texture resolution, into an RGBA8 albedo texture;
+   ``runtime.geometry.model.texture_weights``, at texture resolution, into an RGBA8 albedo texture;
    skipped when the weights did not change;
 3. draw (:mod:`runtime.gl.surface`): every drawable (the head, its organs, any attached mesh) into
    one target with its own model matrix (the head pose), key light + ambient, MSAA; then

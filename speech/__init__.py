@@ -8,6 +8,6 @@ their words.
 - :mod:`speech.audio`: any audio FFmpeg reads (PyAV), resampled, checked for speech.
 - :mod:`speech.phoneset`: eSpeak NG's IPA to the ARPAbet phones of the CMU dictionary.
 
-Timed phones go to articulation tracks through :mod:`runtime.phonemes`. This package imports
+Timed phones go to articulation tracks through :mod:`runtime.lipsync.phonemes`. This package imports
 ``runtime`` only (never ``render`` or ``conformation``); the command line composes it.
 """

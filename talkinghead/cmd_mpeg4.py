@@ -122,7 +122,7 @@ def run_convert(args):
         write_track(track, args.output)
         what = f"{track.n_samples} samples, {track.duration:.2f} s"
     elif suffix == ".fap":
-        from runtime.mpeg4 import track_to_faps, write_fap
+        from runtime.mpeg4.basis import track_to_faps, write_fap
 
         if package is None:
             raise ConvertError(f"{args.output}: a .fap stream is made through a package: give --package PKG")

@@ -2,8 +2,8 @@
 
 ``say`` speaks text with eSpeak NG, whose phoneme events give the timings; ``lipsync`` aligns a
 recording to its transcript with PocketSphinx (or recognises its phones when there is none).
-Both turn the timed phones into a coarticulated track (:mod:`runtime.phonemes`, with the
-contacts of :mod:`runtime.contacts` on the package's mouth feature points) and write it, its
+Both turn the timed phones into a coarticulated track (:mod:`runtime.lipsync.phonemes`, with the
+contacts of :mod:`runtime.lipsync.contacts` on the package's mouth feature points) and write it, its
 timings, and a video with the speech as its audio. Every output is written atomically, after
 everything it depends on has worked: an error leaves no file behind.
 """
@@ -96,7 +96,7 @@ def _bar(quiet, total, desc, unit):
 
 def phones_track(phones, package, track_package, fps, *, max_frames=None):
     """The coarticulated track of timed phones in ``package``'s parameters (contacts from ``track_package``)."""
-    from runtime.phonemes import phone_segments, segments_track
+    from runtime.lipsync.phonemes import phone_segments, segments_track
 
     segments = phone_segments(phones)
     return segments_track(segments, fps=fps, package=track_package, names=package.parameter_names,
@@ -138,7 +138,7 @@ def _write_outputs(args, phones, track, package, *, audio, duration, where, stag
 
     Returns what was written, one line per file.
     """
-    from runtime.phonemes import write_phonemes
+    from runtime.lipsync.phonemes import write_phonemes
     from runtime.tracks import write_track
 
     written = []
@@ -158,7 +158,7 @@ def _write_outputs(args, phones, track, package, *, audio, duration, where, stag
         write_track(track, args.output)
         written.append(f"{args.output}: {track.n_samples} samples, {track.duration:.2f} s")
     elif suffix == ".fap":
-        from runtime.mpeg4 import track_to_faps, write_fap
+        from runtime.mpeg4.basis import track_to_faps, write_fap
 
         from .cmd_mpeg4 import mpeg4_package
 

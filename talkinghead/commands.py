@@ -79,7 +79,7 @@ def register_demo(subparsers, formatter):
 
 def run_demo(args):
     from conformation.phantom.speaker import build_phantom_speaker
-    from runtime.sentence import sentence_track
+    from runtime.lipsync.coarticulation import sentence_track
 
     # The real pipeline: a phantom motion-capture session, built into a package, then played.
     started = time.perf_counter()

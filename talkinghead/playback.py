@@ -177,19 +177,19 @@ def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=F
     paced : bool
         Follow the wall clock (drop frames when late) or render as fast as possible.
     on_player : callable, optional
-        Called with the :class:`runtime.player.StreamPlayer` before it runs (the CLI hooks
+        Called with the :class:`runtime.live.player.StreamPlayer` before it runs (the CLI hooks
         SIGINT/SIGTERM to its ``stop`` so the output is finalised).
     strict : bool
         Skip lines naming a parameter the package lacks, instead of ignoring that name.
 
     Returns
     -------
-    runtime.player.StreamStats
+    runtime.live.player.StreamStats
     """
     import contextlib
     import sys
 
-    from runtime.player import LineParser, RawSink, StreamPlayer
+    from runtime.live.player import LineParser, RawSink, StreamPlayer
     from runtime.tracks import head_pose_centre
 
     parser = LineParser(package.parameter_names, [p.min for p in package.parameters],

@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from runtime import model
+from runtime.geometry import model
 from runtime.renderer import Renderer
 
 #: Frames a draw loop may have queued on the GPU (a swap chain's depth).

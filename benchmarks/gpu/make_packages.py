@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runtime import model
+from runtime.geometry import model
 from runtime.package import save_package
 
 #: File names of the two packages inside the output folder.

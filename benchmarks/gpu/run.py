@@ -14,7 +14,7 @@ Needs numpy, moderngl and glcontext (and an EGL driver) only, so it runs from th
    loop drawing the same mesh each way (``loops.py``); ours / bare per pair, and the GPU time
    of a drawn frame;
 2. batch throughput of 1, 2, 4, 8 renderers (own contexts) in one process (``throughput.py``);
-3. the latency of one streamed frame through ``runtime.player.StreamPlayer``, as fast as
+3. the latency of one streamed frame through ``runtime.live.player.StreamPlayer``, as fast as
    possible and paced at 25 fps (``throughput.py``).
 
 Sample counts above the driver's GL_MAX_SAMPLES (llvmpipe: 4) are left out and said so in

@@ -5,7 +5,7 @@
   renderer, and against one renderer timed in the same run. moderngl holds the GIL in every
   GL call, so threads would not overlap anything: one thread issuing for all is the batch a
   Python process can run.
-- :func:`stream_latency`: ``runtime.player.StreamPlayer`` fed JSON lines at up to 25 Hz by a
+- :func:`stream_latency`: ``runtime.live.player.StreamPlayer`` fed JSON lines at up to 25 Hz by a
   producer thread. ``fast`` mode (as fast as possible) renders each frame as soon as its line
   is parsed, and the producer sends a line only once the previous line's frame is out, so no
   line waits behind another: latency = parse + queue hand-over + render + read-back, the
@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from runtime.player import LineParser, StreamPlayer
+from runtime.live.player import LineParser, StreamPlayer
 from runtime.renderer import Renderer
 
 

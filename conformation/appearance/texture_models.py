@@ -1,7 +1,7 @@
 """Texture models: how a speaker's skin texture changes with the articulation (method 3.2).
 
-Both models are what the runtime blends (:func:`runtime.model.texture_weights`,
-:func:`runtime.model.blend_textures`): ``w = Wt @ [1, alpha]``, ``T(alpha) = sum_k w_k T_k``.
+Both models are what the runtime blends (:func:`runtime.geometry.model.texture_weights`,
+:func:`runtime.geometry.model.blend_textures`): ``w = Wt @ [1, alpha]``, ``T(alpha) = sum_k w_k T_k``.
 
 ``linear`` (K = P + 1 = 7)
     ``T(alpha) = T0 + sum_k alpha_k T_k``, fitted per texel by least squares over the frames'
@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize
 
-from runtime.model import blend_textures, texture_weights
+from runtime.geometry.model import blend_textures, texture_weights
 from runtime.package import Textures
 
 __all__ = ["TEXTURE_MODELS", "KEY_NAMES", "DEFAULT_KEY_LABELS", "fit_linear", "fit_convex",

@@ -29,7 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from conformation.speaker.settings import BuildError
-from runtime.model import vertex_normals
+from runtime.geometry.model import vertex_normals
 
 __all__ = ["TexelMap", "ShapeFreeTextures", "rasterise_uv", "depth_map", "unwrap_frame",
            "shape_free_textures", "fill_unseen", "as_float_image"]

@@ -149,7 +149,7 @@ def with_mpeg4(package):
         ``fdp`` gets :data:`MOUTH_FDP` (existing entries win), ``fapu`` the MNS, MW (and any
         other FAPU the points allow) and AU.
     """
-    from runtime.mpeg4 import fapu_distances, fapu_from_distances, fdp_positions
+    from runtime.mpeg4.basis import fapu_distances, fapu_from_distances, fdp_positions
 
     fdp = fdp_from_geometry(package.mean, package.landmarks)
     fdp.update(package.fdp)

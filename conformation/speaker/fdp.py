@@ -16,7 +16,7 @@ has it (later sources win):
    (``<landmarks>.fdp.json`` or ``fdp.json``: ``{"fdp": {"2.1": vertex, ...}}``), which can
    name any point, the brows' 4.x and the eyelids' 3.1 - 3.4 among them.
 
-The FAPUs (:func:`runtime.mpeg4.fapu_distances`) are measured on the neutral face the points
+The FAPUs (:func:`runtime.mpeg4.basis.fapu_distances`) are measured on the neutral face the points
 were picked on; a FAPU whose points are missing, or not apart (IRISD of closed eyes), is left out.
 """
 
@@ -131,7 +131,7 @@ def speaker_mpeg4(neutral, faces, landmarks, *, contour=None, places=None, annot
     fapu : dict, FAPU name -> value (mm; AU in rad)
     sources : dict, FDP name -> 'landmarks', 'lip contour' or 'annotation'
     """
-    from runtime.mpeg4 import fapu_from_distances, fdp_positions
+    from runtime.mpeg4.basis import fapu_from_distances, fdp_positions
 
     v = np.asarray(neutral, dtype=np.float64)
     faces = np.asarray(faces)
@@ -162,7 +162,7 @@ def speaker_mpeg4(neutral, faces, landmarks, *, contour=None, places=None, annot
 
 def _positive_units(positions):
     """The FAPU distances whose points are present and apart (one failing unit drops alone)."""
-    from runtime.mpeg4 import FAPU_DEFINITIONS, Mpeg4Error, fapu_distances
+    from runtime.mpeg4.basis import FAPU_DEFINITIONS, Mpeg4Error, fapu_distances
 
     out = {}
     for unit, (a, b, _axis) in FAPU_DEFINITIONS.items():

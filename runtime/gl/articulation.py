@@ -1,7 +1,7 @@
 """The articulation pass: ``P(alpha)`` and its exact normals, once per vertex, by transform feedback.
 
 M and A are vertex attributes of ``articulation_feedback.vert``; the normal polynomial's
-coefficients (:func:`runtime.normals.normal_coefficients`) live in an RGBA32F texture. Per frame
+coefficients (:func:`runtime.geometry.normals.normal_coefficients`) live in an RGBA32F texture. Per frame
 only alpha and the monomials of the normal polynomial go to the GPU, and the pass writes
 interleaved positions and normals into :attr:`ArticulationPass.output`, the vertex buffer the
 draw pass reads. An alpha equal to the last one is skipped.
@@ -14,7 +14,7 @@ import numpy as np
 from runtime.gl.glsl import program, set_uniform, write_uniform
 from runtime.gl.inputs import RendererError
 from runtime.gl.objects import GLObjects
-from runtime.normals import n_normal_terms, normal_coefficients, quadratic_pairs
+from runtime.geometry.normals import n_normal_terms, normal_coefficients, quadratic_pairs
 
 # Texels per row of the normal-coefficient texture (a power of two: the shader splits an index
 # with a mask and a shift). GL 3.3 guarantees 1024 as the largest texture side; the pass
@@ -37,7 +37,7 @@ def model_texture_data(mean, basis, faces):
     (V, 1 + P + T, 3) float32 array
         ``[:, 0]`` = M, ``[:, 1 + k]`` = A_k (the articulation pass's vertex attributes),
         ``[:, 1 + P:]`` the T normal coefficients of
-        :func:`runtime.normals.normal_coefficients` (its coefficient texture; layout documented
+        :func:`runtime.geometry.normals.normal_coefficients` (its coefficient texture; layout documented
         in ``shaders/articulation.glsl``).
     """
     mean = np.asarray(mean, dtype=np.float64)

@@ -22,7 +22,7 @@ from typing import Protocol
 
 import numpy as np
 
-from runtime import model
+from runtime.geometry import model
 from runtime.gl.faces import FaceClassifier, blend_tiles
 from runtime.gl.glsl import program, set_uniform, write_uniform
 from runtime.gl.objects import GLObjects
@@ -172,7 +172,7 @@ class _Textured:
         return albedo
 
     def weights(self, vector):
-        """The K weights at alpha (:func:`runtime.model.texture_weights`), also as float32 bytes."""
+        """The K weights at alpha (:func:`runtime.geometry.model.texture_weights`), also as float32 bytes."""
         weights = model.texture_weights(self._weight_matrix, vector, self._mode)
         self.weight_bytes[:] = weights
         return weights

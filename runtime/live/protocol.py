@@ -32,7 +32,7 @@ import math
 from dataclasses import asdict, dataclass
 
 from runtime.errors import InputError
-from runtime.player import LineParser
+from runtime.live.player import LineParser
 
 __all__ = ["FrameError", "FrameCodec", "Limits", "error_message", "morph_weights"]
 

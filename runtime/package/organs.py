@@ -13,7 +13,7 @@ Each organ is one manifest entry naming its arrays (``organ_<name>_vertices`` an
                or {"type": "linear", "basis": "organ_tongue_basis"}   (P, V, 3) float32}
 
 Rigid steps name package parameters, at most once each and in the package's parameter order
-(the order their rotations compose in, see :func:`runtime.organs.rigid_transform`); axes are
+(the order their rotations compose in, see :func:`runtime.geometry.organs.rigid_transform`); axes are
 unit vectors. Validation is as strict as the face's: every field's type, every array's dtype and
 shape, finite values, face indices in range.
 """

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime import model
+from runtime.geometry import model
 from runtime.errors import InputError
 from runtime.parameters import PARAMETER_NAMES, alpha_vector  # noqa: F401 (PARAMETER_NAMES: runtime.package re-exports it)
 
@@ -65,7 +65,7 @@ class Textures:
     mode : {'linear', 'convex'}
     images : (K, H, W, C) uint8 or float16 array, C in {3, 4}; row 0 is the top of the image.
     weights : (K, P + 1) float array
-        ``w = weights @ [1, alpha]`` (see :func:`runtime.model.texture_weights`).
+        ``w = weights @ [1, alpha]`` (see :func:`runtime.geometry.model.texture_weights`).
     """
 
     mode: str
@@ -129,7 +129,7 @@ class RigidMotion:
 
     ``x(alpha) = pivot + R_n(a_n) ... R_1(a_1) (x - pivot) + sum_k a_k t_k``, with the steps in
     the package's parameter order (the first step's rotation applied first) and ``a_k`` the
-    step's parameter clamped to its range (:func:`runtime.organs.rigid_transform`). No steps:
+    step's parameter clamped to its range (:func:`runtime.geometry.organs.rigid_transform`). No steps:
     fixed to the skull.
 
     Attributes

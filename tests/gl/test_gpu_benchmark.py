@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime import model
+from runtime.geometry import model
 from runtime.package import load_package
 
 # EGL only: the shared context fixture is asked for its EGL variant alone.

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from runtime.camera import Camera, pose_matrix
-from runtime.organs import organ_vertices
+from runtime.geometry.organs import organ_vertices
 from runtime.package import LinearMotion, Organ, RigidMotion, RigidStep
 
 pytestmark = pytest.mark.gl

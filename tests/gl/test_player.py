@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from runtime.player import LineParser, RawSink, StreamPlayer, StreamWarning
+from runtime.live.player import LineParser, RawSink, StreamPlayer, StreamWarning
 
 NAMES = ("jaw_open", "lip_round", "lip_open", "lip_raise", "jaw_advance", "larynx")
 
@@ -157,7 +157,7 @@ def test_stop_ends_the_run_cleanly(make_renderer, package):
 
 
 def test_fast_mode_reader_stays_a_bounded_number_of_samples_ahead(make_renderer, package):
-    from runtime.player import FAST_QUEUE_SAMPLES
+    from runtime.live.player import FAST_QUEUE_SAMPLES
 
     renderer = make_renderer(package, size=(16, 16))
     n_lines = FAST_QUEUE_SAMPLES * 4

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from runtime import model
+from runtime.geometry import model
 from runtime.renderer import Renderer
 
 pytestmark = pytest.mark.gl

@@ -26,7 +26,7 @@ BACKGROUND = np.array([0x20, 0x24, 0x28])
 def speaker(tmp_path_factory):
     from conformation.phantom.head import phantom_package
     from render.gltf import write_glb
-    from runtime.sentence import sentence_track
+    from runtime.lipsync.coarticulation import sentence_track
 
     path = tmp_path_factory.mktemp("glb") / "speaker.glb"
     write_glb(phantom_package(0, texture_size=128, n_samples=40), path, track=sentence_track("demo"))

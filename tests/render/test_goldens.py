@@ -30,7 +30,7 @@ def test_scene_matches_its_golden(phantom, backend, golden, name):
 
 
 def test_convex_blend_scene_really_mixes_two_key_textures(phantom):
-    from runtime.model import texture_weights
+    from runtime.geometry.model import texture_weights
 
     _, values = SCENES["convex-blend-front"]
     w = texture_weights(phantom.textures.weights, phantom.alpha_vector(values), phantom.textures.mode)

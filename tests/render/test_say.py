@@ -4,7 +4,7 @@ import av
 import numpy as np
 import pytest
 
-from runtime.phonemes import read_phonemes
+from runtime.lipsync.phonemes import read_phonemes
 from talkinghead.cli import main
 
 pytestmark = [pytest.mark.render, pytest.mark.gl]

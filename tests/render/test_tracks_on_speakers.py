@@ -134,7 +134,7 @@ def peer_files():
 @pytest.mark.data
 @pytest.mark.parametrize("path", peer_files(), ids=lambda p: getattr(p, "name", "absent"))
 def test_every_peer_stream_plays(tmp_path, backend, mpeg4_phantom, path):
-    from runtime.mpeg4_fap import read_fap
+    from runtime.mpeg4.fap_files import read_fap
 
     status, frames = play(tmp_path, mpeg4_phantom, path, backend)
     stream = read_fap(path)
@@ -170,8 +170,8 @@ def test_a_fap_stream_with_faps_48_to_50_turns_the_head(tmp_path, backend, mpeg4
     path.write_text(f"2.1 head 25 1\n{_mask(48, 49, 50)}\n0 {-au / 2:.0f} {au:.0f} {au / 4:.0f}\n")
     status, frames = play(tmp_path, mpeg4_phantom, path, backend, "--size", "96x96")
     assert status == 0 and len(frames) == 1
-    from runtime.mpeg4 import head_channels
-    from runtime.mpeg4_fap import read_fap
+    from runtime.mpeg4.basis import head_channels
+    from runtime.mpeg4.fap_files import read_fap
 
     # the file's integer AU in degrees, as render's --param takes them
     degrees = head_channels(read_fap(path))

@@ -127,7 +127,7 @@ def test_without_photos_the_build_records_no_texture_model(phantom_build):
 
 def test_phantom_builds_carry_the_mpeg4_layer_and_fap_streams_play(phantom_build):
     from conformation.phantom.fdp import MOUTH_FDP
-    from runtime.mpeg4 import FapStream, faps_to_track
+    from runtime.mpeg4.basis import FapStream, faps_to_track
 
     pk = phantom_build[4].package
     assert set(MOUTH_FDP) <= set(pk.fdp) and {"MNS", "MW", "ES", "ENS"} <= set(pk.fapu)

@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
-from runtime.phonemes import read_phonemes
+from runtime.lipsync.phonemes import read_phonemes
 from runtime.tracks import read_track
 from speech.audio import write_wav
 from speech.espeak import synthesise

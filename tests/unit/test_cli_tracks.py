@@ -116,7 +116,7 @@ def phantom_path(tmp_path_factory):
 
 
 def test_convert_of_phonemes_to_fap_writes_what_the_peers_read(tmp_path, capsys, phantom_path):
-    from runtime.mpeg4_fap import read_fap
+    from runtime.mpeg4.fap_files import read_fap
 
     phonemes = tmp_path / "p.tsv"
     phonemes.write_text("0.0 0.3 sil\n0.3 0.5 m\n0.5 0.8 aa\n0.8 1.0 s\n1.0 1.3 uw\n1.3 1.6 sil\n")

@@ -5,10 +5,10 @@ import pytest
 
 from conformation.phantom.head import phantom_package
 from conformation.phantom.fdp import with_mpeg4
-from runtime.contacts import CONTACTS, apply_contacts, has_contacts
+from runtime.lipsync.contacts import CONTACTS, apply_contacts, has_contacts
 from runtime.package import PARAMETER_NAMES
-from runtime.phonemes import phone_segments, read_phonemes, segments_track, write_phonemes
-from runtime.sentence import coarticulate
+from runtime.lipsync.phonemes import phone_segments, read_phonemes, segments_track, write_phonemes
+from runtime.lipsync.coarticulation import coarticulate
 from speech.espeak import synthesise
 
 VOWELS = {"open", "mid", "spread", "rounded", "round_close", "open_round", "schwa"}

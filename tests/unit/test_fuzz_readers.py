@@ -131,7 +131,7 @@ def test_c3d_reader_under_byte_flips_and_truncations(tmp_path):
 
 
 def test_fap_reader_under_byte_flips_and_truncations(tmp_path):
-    from runtime.mpeg4_fap import FapStream, read_fap, write_fap
+    from runtime.mpeg4.fap_files import FapStream, read_fap, write_fap
 
     rng = np.random.default_rng(5)
     mask = np.repeat(rng.random((1, 68)) < 0.4, 25, axis=0)
@@ -149,7 +149,7 @@ def test_fap_reader_under_byte_flips_and_truncations(tmp_path):
 
 
 def test_phoneme_reader_under_byte_flips_and_truncations(tmp_path):
-    from runtime.phonemes import read_phonemes
+    from runtime.lipsync.phonemes import read_phonemes
 
     rng = np.random.default_rng(6)
     base = tmp_path / "base.tsv"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from render.gltf import GltfError, accessor_array, glb_bytes, read_glb
-from runtime.model import vertex_normals
+from runtime.geometry.model import vertex_normals
 from runtime.package import PARAMETER_NAMES, ConformationPackage, Parameter
 from runtime.tracks import Track
 

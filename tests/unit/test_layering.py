@@ -25,7 +25,7 @@ def runtime_modules():
 
 def test_importing_all_of_runtime_loads_no_builder_renderer_or_heavy_io():
     modules = runtime_modules()
-    assert {"runtime.package", "runtime.model"} <= set(modules)
+    assert {"runtime.package", "runtime.geometry.model"} <= set(modules)
     code = (
         "import importlib, json, sys\n"
         f"for name in {modules!r}: importlib.import_module(name)\n"

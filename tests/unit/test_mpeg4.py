@@ -5,9 +5,9 @@ import warnings
 import numpy as np
 import pytest
 
-from runtime.mpeg4 import (EXPRESSIBLE_FAPS, Mpeg4Error, alpha_to_faps, fap_basis, fapu_distances,
+from runtime.mpeg4.basis import (EXPRESSIBLE_FAPS, Mpeg4Error, alpha_to_faps, fap_basis, fapu_distances,
                            fapu_from_distances, faps_to_alpha, faps_to_track, track_to_faps)
-from runtime.mpeg4_fap import FAP_COUNT, FAP_GEOMETRY, FapStream, read_fap, write_fap
+from runtime.mpeg4.fap_files import FAP_COUNT, FAP_GEOMETRY, FapStream, read_fap, write_fap
 from runtime.package import PARAMETER_NAMES, ConformationPackage, Parameter
 from runtime.tracks import Track
 
@@ -165,8 +165,8 @@ def _stream(rows, **multi):
 
 
 def test_visemes_play_through_the_package_viseme_targets(package):
-    from runtime.mpeg4 import viseme_alpha
-    from runtime.phonemes import viseme_table
+    from runtime.mpeg4.basis import viseme_alpha
+    from runtime.lipsync.phonemes import viseme_table
 
     nan = [np.nan] * 4
     s = _stream([{1: 10}, {1: 1}, {}], viseme=[[10, 1, 21, 0], nan, nan])
@@ -184,7 +184,7 @@ def test_visemes_play_through_the_package_viseme_targets(package):
 
 
 def test_expressions_scale_with_intensity_and_sum(package):
-    from runtime.mpeg4 import EXPRESSION_FAPS, expression_alpha
+    from runtime.mpeg4.basis import EXPRESSION_FAPS, expression_alpha
 
     b = fap_basis(package)
     e = lambda *x: [list(x)]  # noqa: E731
@@ -219,7 +219,7 @@ def test_head_rotation_faps_become_head_channels_in_degrees(package, tmp_path):
     np.testing.assert_allclose(track.column("head_pitch"), [10.0, 0.0], atol=1e-4)
     np.testing.assert_allclose(track.column("head_yaw"), [-5.0, 0.0], atol=1e-4)
     # and back: integer AU (the random basis may ask for a negative thrust_jaw: clamped)
-    from runtime.mpeg4 import FapClampWarning
+    from runtime.mpeg4.basis import FapClampWarning
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FapClampWarning)
@@ -228,7 +228,7 @@ def test_head_rotation_faps_become_head_channels_in_degrees(package, tmp_path):
 
 
 def test_the_writer_writes_integers_and_clamps_the_unidirectional_faps(package):
-    from runtime.mpeg4 import FapClampWarning
+    from runtime.mpeg4.basis import FapClampWarning
 
     t = np.arange(20) / 25.0
     values = np.zeros((20, 6))
@@ -246,7 +246,7 @@ def test_the_writer_writes_integers_and_clamps_the_unidirectional_faps(package):
 
 
 def test_head_translation_has_no_fap_and_says_so(package):
-    from runtime.mpeg4 import FapClampWarning
+    from runtime.mpeg4.basis import FapClampWarning
 
     track = Track([0.0, 0.04], [[0, 0, 0, 0, 0, 0, 3.0, 12.0]] * 2, PARAMETER_NAMES + ("head_roll", "head_x"))
     with pytest.warns(FapClampWarning, match="head_x: MPEG-4 FAPs have no head translation"):
@@ -257,7 +257,7 @@ def test_head_translation_has_no_fap_and_says_so(package):
 def test_expressions_on_the_phantom_move_the_mouth_as_table_c3_says():
     import conformation.phantom.head as phantom
     from conformation.phantom.fdp import with_mpeg4
-    from runtime.mpeg4 import EXPRESSIONS, expression_alpha
+    from runtime.mpeg4.basis import EXPRESSIONS, expression_alpha
 
     pkg = with_mpeg4(phantom.phantom_package(0, texture_size=32, n_samples=40))
     b = fap_basis(pkg)

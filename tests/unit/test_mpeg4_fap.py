@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runtime.mpeg4_fap import (FAP_COUNT, FAP_GEOMETRY, FAP_NAMES, FAP_UNITS, FapFormatError,
+from runtime.mpeg4.fap_files import (FAP_COUNT, FAP_GEOMETRY, FAP_NAMES, FAP_UNITS, FapFormatError,
                                FapStream, fap_number, fap_text, read_fap, write_fap)
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
@@ -191,7 +191,7 @@ def test_greta_form_writes_69_flags_of_integers_and_reads_back_identically(tmp_p
 
 
 def test_greta_form_says_what_it_leaves_out(tmp_path):
-    from runtime.mpeg4_fap import FapFormWarning
+    from runtime.mpeg4.fap_files import FapFormWarning
 
     labelled = read_fap(_write(tmp_path, f"# made by hand\n2.1 x 25 1\n# anger\n{_mask(3)}\n0 5\n"))
     with pytest.warns(FapFormWarning, match="2 comments and frame labels left out"):

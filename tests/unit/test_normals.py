@@ -1,10 +1,10 @@
-"""The exact normal polynomial (runtime.normals) against runtime.model.vertex_normals."""
+"""The exact normal polynomial (runtime.geometry.normals) against runtime.geometry.model.vertex_normals."""
 
 import numpy as np
 import pytest
 
-from runtime import model
-from runtime.normals import evaluate_normals, n_normal_terms, normal_coefficients
+from runtime.geometry import model
+from runtime.geometry.normals import evaluate_normals, n_normal_terms, normal_coefficients
 
 
 def random_mesh(rng, n_vertices=60, n_faces=100, n_params=6):

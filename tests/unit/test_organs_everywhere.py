@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from render.gltf import accessor_array, glb_bytes, read_glb
-from runtime.organs import organ_vertices, rigid_transform
+from runtime.geometry.organs import organ_vertices, rigid_transform
 from runtime.tracks import Track
 
 
@@ -74,7 +74,7 @@ def test_the_rest_pose_of_a_rigid_organ_is_its_alpha_zero_matrix(phantom):
 
 @pytest.mark.parametrize("fap, axis, sign", [(3, 1, -1), (14, 2, +1)])
 def test_the_jaw_faps_move_the_lower_teeth_through_the_parameters(phantom, fap, axis, sign):
-    from runtime.mpeg4 import fap_basis, faps_to_alpha
+    from runtime.mpeg4.basis import fap_basis, faps_to_alpha
 
     basis = fap_basis(phantom)
     values, mask = np.zeros((1, 68)), np.zeros((1, 68), bool)

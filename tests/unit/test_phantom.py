@@ -273,7 +273,7 @@ def test_key_textures_differ_around_the_lips(phantom):
 
 
 def test_texture_convex_weights_pick_the_right_key():
-    from runtime.model import texture_weights
+    from runtime.geometry.model import texture_weights
 
     rounded_closed = np.array([0, 2.0, -2.0, 0, 0, 0])
     rounded_open = np.array([0, 2.0, 2.0, 0, 0, 0])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from runtime.package import PARAMETER_NAMES, ConformationPackage, Parameter
-from runtime.phonemes import (MPEG4_VISEMES, VISEME_TABLE, PhonemeFormatError, phoneme_track,
+from runtime.lipsync.phonemes import (MPEG4_VISEMES, VISEME_TABLE, PhonemeFormatError, phoneme_track,
                               read_phonemes, segments_track, viseme_table)
 
 SPEECH = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mpeg4" / "speech"

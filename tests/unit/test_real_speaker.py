@@ -131,7 +131,7 @@ def test_markers_reproduced_cross_validated(folds):
 
 
 def test_mpeg4_layer_and_fap_streams_play(built):
-    from runtime.mpeg4 import FapStream, faps_to_track
+    from runtime.mpeg4.basis import FapStream, faps_to_track
 
     result, _, _, _ = built
     pk = result.package

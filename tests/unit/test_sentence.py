@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from runtime.package import PARAMETER_NAMES
-from runtime.sentence import PHONEME_VISEME, VISEMES, sentence_segments, sentence_track
+from runtime.lipsync.coarticulation import PHONEME_VISEME, VISEMES, sentence_segments, sentence_track
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conformation.appearance.texture_models import (fit_convex, fit_linear, fit_texture_model, generic_textures, predict, psnr)
-from runtime.model import blend_textures, texture_weights
+from runtime.geometry.model import blend_textures, texture_weights
 
 H, W = 12, 16
 # Raw key weights on [1, jaw_open, lip_round, lip_open]: the barycentric coordinates of

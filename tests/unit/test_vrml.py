@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conformation.vrml import VrmlError, read_fdp, read_vrml, song_generic_mesh
-from runtime.mpeg4 import fapu_distances
+from runtime.mpeg4.basis import fapu_distances
 
 SONG = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mpeg4" / "song"
 

@@ -46,7 +46,7 @@ def vertex_normals(vertices, faces):
     """Area-weighted unit vertex normals.
 
     The GPU evaluates the same quantity at any alpha as a polynomial in alpha
-    (:func:`runtime.normals.normal_coefficients`, ``runtime/shaders/articulation.glsl``), so
+    (:func:`runtime.geometry.normals.normal_coefficients`, ``runtime/shaders/articulation.glsl``), so
     normals follow the deformation exactly.
 
     Parameters

@@ -1,8 +1,8 @@
 """Samples over time: the :class:`Track` type, frame times, resampling and clamping.
 
 The data side of :mod:`runtime.tracks` (which owns the files, the mapping onto a package and
-the dispatch over track formats): the modules that make tracks (:mod:`runtime.mpeg4`,
-:mod:`runtime.phonemes`, :mod:`runtime.sentence`) import from here, so none of them needs the
+the dispatch over track formats): the modules that make tracks (:mod:`runtime.mpeg4.basis`,
+:mod:`runtime.lipsync.phonemes`, :mod:`runtime.lipsync.coarticulation`) import from here, so none of them needs the
 file readers and the readers can call all of them. Import from :mod:`runtime.tracks`, which
 re-exports every name here.
 
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .limits import check_frame_count
+from runtime.limits import check_frame_count
 
 RESAMPLE_METHODS = ("linear", "cubic")
 

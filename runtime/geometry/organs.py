@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.model import vertex_normals
+from runtime.geometry.model import vertex_normals
 from runtime.package.records import LinearMotion, RigidMotion
 
 __all__ = ["organ_normals", "organ_vertices", "rigid_transform", "rotation_matrix", "step_indices"]

@@ -1,6 +1,6 @@
 """Articulatory contacts: the lips meet for /p b m/, the lower lip reaches the upper teeth for /f v/.
 
-The dominance blend of :mod:`runtime.sentence` pulls every parameter toward a weighted mean of
+The dominance blend of :mod:`runtime.lipsync.coarticulation` pulls every parameter toward a weighted mean of
 the targets around it, so a 70 ms /m/ between two open vowels inherits part of their opening
 and the lips stay apart. Speakers do not work that way: a bilabial closure is a task the lips
 and the jaw reach together whatever the vowels around it (motor equivalence: with the jaw held
@@ -84,7 +84,7 @@ def apply_contacts(values, times, segments, package, *, names, sigma=SIGMA):
     values : (N, P) float array, SD units
         The coarticulated track, columns ``names``.
     times : (N,) float array, seconds
-    segments : sequence of runtime.sentence.Segment
+    segments : sequence of runtime.lipsync.coarticulation.Segment
     package : ConformationPackage
         Must satisfy :func:`has_contacts`; its parameters include every name in ``names``
         that is corrected.

@@ -54,9 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .errors import InputError
-from .text import read_text
+from runtime.atomic import atomic_path
+from runtime.errors import InputError
+from runtime.text import read_text
 
 __all__ = [
     "EXPRESSION_FIELDS",

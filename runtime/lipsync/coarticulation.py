@@ -24,7 +24,7 @@ jaw to the vowels (dominance 0.5); labiodentals raise the lower lip (``lip_open`
 ``lip_raise`` 1.0); rounded vowels round (``lip_round`` 1.5 to 2.2 for ao ow uw w, dominance
 1.5 to 3); spread vowels spread (``lip_round`` -1.5); open vowels open the jaw (``jaw_open``
 2.0, ``lip_open`` 1.5); alveolar, velar and dental consonants are weak on the lips. On a package
-with mouth feature points, :mod:`runtime.contacts` then makes the lip contacts exact.
+with mouth feature points, :mod:`runtime.lipsync.contacts` then makes the lip contacts exact.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .parameters import PARAMETER_NAMES
-from .timeline import Track, frame_times
+from runtime.parameters import PARAMETER_NAMES
+from runtime.tracks.timeline import Track, frame_times
 
 __all__ = ["PHONEME_VISEME", "SENTENCES", "VISEMES", "Segment", "coarticulate", "sentence_segments",
            "sentence_track"]
@@ -45,7 +45,7 @@ VISEMES = {
     "rest": {"targets": {}, "dominance": {"default": 1.5}},
     # p b m: lips pressed together, jaw nearly closed; closure must win on lip_open. The jaw
     # is weakly dominant: it follows the vowels around the closure and the lips make up for
-    # it (on a package with mouth feature points, runtime.contacts closes them exactly).
+    # it (on a package with mouth feature points, runtime.lipsync.contacts closes them exactly).
     "bilabial": {
         "targets": {"lip_open": -1.5, "jaw_open": -0.5},
         "dominance": {"default": 0.5, "lip_open": 4.0, "jaw_open": 0.5},

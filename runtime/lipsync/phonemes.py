@@ -4,11 +4,11 @@ Visemes
 -------
 The 15 MPEG-4 visemes (FAP 1, ISO/IEC 14496-2 Table C.4) are alpha targets here: a default
 table in SD units (:data:`MPEG4_VISEMES` names each number's entry in :data:`VISEME_TABLE`,
-which extends :data:`runtime.sentence.VISEMES`), overridden per package by the package's
+which extends :data:`runtime.lipsync.coarticulation.VISEMES`), overridden per package by the package's
 viseme-labelled frames (``package.provenance["visemes"]``: viseme name or MPEG-4 number ->
 ``{parameter: SD}``; the builder records there the mean alpha of the frames labelled with each
-viseme). The trajectory is the Cohen & Massaro dominance model of :mod:`runtime.sentence`,
-then, on a package with mouth feature points, the contacts of :mod:`runtime.contacts`
+viseme). The trajectory is the Cohen & Massaro dominance model of :mod:`runtime.lipsync.coarticulation`,
+then, on a package with mouth feature points, the contacts of :mod:`runtime.lipsync.contacts`
 (bilabials bring the lips together, labiodentals the lower lip to the upper teeth).
 :func:`phone_segments` takes timed phones from a synthesiser or an aligner,
 :func:`write_phonemes` writes them as TSV.
@@ -34,13 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_path
-from .contacts import apply_contacts, has_contacts
-from .errors import InputError
-from .parameters import PARAMETER_NAMES
-from .sentence import PHONEME_VISEME, VISEMES, Segment, coarticulate
-from .text import read_text
-from .timeline import Track, frame_times
+from runtime.atomic import atomic_path
+from runtime.lipsync.contacts import apply_contacts, has_contacts
+from runtime.errors import InputError
+from runtime.parameters import PARAMETER_NAMES
+from runtime.lipsync.coarticulation import PHONEME_VISEME, VISEMES, Segment, coarticulate
+from runtime.text import read_text
+from runtime.tracks.timeline import Track, frame_times
 
 __all__ = [
     "ARPABET_VISEMES",
@@ -356,7 +356,7 @@ def segments_track(segments, *, fps=25.0, package=None, names=PARAMETER_NAMES, m
     package : ConformationPackage, optional
         Its viseme frames override the default targets (:func:`viseme_table`); when it has
         the mouth feature points (FDP 2.2, 2.3), bilabials and labiodentals make their contacts
-        on its geometry (:mod:`runtime.contacts`).
+        on its geometry (:mod:`runtime.lipsync.contacts`).
     names : sequence of str
         The track's parameters.
 

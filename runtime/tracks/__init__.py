@@ -62,11 +62,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import mpeg4, phonemes
-from .atomic import atomic_path
-from .camera import articulation_bounds, pose_matrix
-from .errors import InputError
-from .parameters import (
+from runtime.atomic import atomic_path
+from runtime.camera import articulation_bounds, pose_matrix
+from runtime.errors import InputError
+from runtime.parameters import (
     HEAD_CHANNELS,
     HEAD_RANGES,
     PARAMETER_NAMES,
@@ -75,8 +74,8 @@ from .parameters import (
     known_names,
     sort_names,
 )
-from .text import read_text
-from .timeline import (
+from runtime.text import read_text
+from runtime.tracks.timeline import (
     RESAMPLE_METHODS,
     ClampWarning,
     Track,
@@ -568,6 +567,10 @@ def read_any_track(path, *, package=None, fps=25.0, strict=False, max_frames=Non
         An unsupported extension, a ``.fap`` without a package, or malformed content (the
         format's own error: ``FapFormatError``, ``PhonemeFormatError``).
     """
+    # Imported here: the lip-sync and MPEG-4 readers build on runtime.tracks.timeline.
+    from runtime.lipsync import phonemes
+    from runtime.mpeg4 import basis as mpeg4
+
     suffix = Path(path).suffix.lower()
     names = None if package is None else package.parameter_names
     if suffix in TRACK_SUFFIXES:

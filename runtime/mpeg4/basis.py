@@ -2,7 +2,7 @@
 
 A package carries MPEG-4 feature points (``package.fdp``: FDP name such as ``"2.1"`` -> vertex
 index) and the FAPUs of its neutral face (``package.fapu``). FAPs are displacements of feature
-points along one axis in FAPU units (:mod:`runtime.mpeg4_fap`), and the package's basis A says
+points along one axis in FAPU units (:mod:`runtime.mpeg4.fap_files`), and the package's basis A says
 how far each feature point moves per unit alpha, so
 
     fap_j(alpha) = sign_j * sum_k alpha_k A[k, v_j, axis_j] / FAPU_j  =  (F @ alpha)_j
@@ -34,7 +34,7 @@ each unit being X0 / 1024 (millimetres for a package). ``package.fapu`` holds th
 
 High-level FAPs and head rotation
 ---------------------------------
-FAP 1 (viseme) plays through the package's viseme targets (:func:`runtime.phonemes.viseme_table`:
+FAP 1 (viseme) plays through the package's viseme targets (:func:`runtime.lipsync.phonemes.viseme_table`:
 the defaults, or the package's own viseme frames): ``alpha = b T(select1) + (1 - b) T(select2)``
 with ``b = blend / 63`` (a one-value FAP 1, as Greta writes it, is ``select1`` alone). FAP 2
 (expression) plays the six basic expressions of Table C.3 through the package's FAP basis: each
@@ -53,7 +53,7 @@ tilted toward the subject's right) become the track's ``head_pitch``, ``head_yaw
 channels in degrees, and back. MPEG-4 has no head translation: ``head_x/y/z`` have no FAP.
 
 Writing for the peers: :func:`track_to_faps` rounds to integers (Greta's reader parses integers)
-and clamps the unidirectional FAPs of :data:`runtime.mpeg4_fap.UNIDIRECTIONAL_FAPS` at 0, with a
+and clamps the unidirectional FAPs of :data:`runtime.mpeg4.fap_files.UNIDIRECTIONAL_FAPS` at 0, with a
 :class:`FapClampWarning` giving the count.
 """
 
@@ -65,12 +65,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .mpeg4_fap import (FAP_COUNT, FAP_GEOMETRY, FAP_NAMES, UNIDIRECTIONAL_FAPS, FapFormatError, FapStream,
+from runtime.errors import InputError
+from runtime.mpeg4.fap_files import (FAP_COUNT, FAP_GEOMETRY, FAP_NAMES, UNIDIRECTIONAL_FAPS, FapFormatError, FapStream,
                         read_fap, write_fap)
-from .parameters import HEAD_CHANNELS
-from .phonemes import MPEG4_VISEMES, viseme_table
-from .timeline import Track, resample
+from runtime.parameters import HEAD_CHANNELS
+from runtime.lipsync.phonemes import MPEG4_VISEMES, viseme_table
+from runtime.tracks.timeline import Track, resample
 
 __all__ = [
     "ANGLE_UNIT",
@@ -351,7 +351,7 @@ def viseme_alpha(stream, package):
     ----------
     stream : FapStream
     package : ConformationPackage
-        Its parameter names and viseme overrides (:func:`runtime.phonemes.viseme_table`).
+        Its parameter names and viseme overrides (:func:`runtime.lipsync.phonemes.viseme_table`).
 
     Returns
     -------

@@ -8,7 +8,7 @@ area-weighted (unnormalised) vertex normal is a sum of face cross products, henc
 
 With P parameters there are ``1 + P + P(P+1)/2`` vec3 coefficients per vertex (28 for P=6).
 The vertex shader evaluates this polynomial and normalises it; the result equals
-``runtime.model.vertex_normals(articulate(M, A, alpha), faces)`` up to float32 rounding.
+``runtime.geometry.model.vertex_normals(articulate(M, A, alpha), faces)`` up to float32 rounding.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def normal_coefficients(mean, basis, faces):
     (V, T, 3) float64 array, ``T = n_normal_terms(P)``
         ``[:, 0]`` is c0, ``[:, 1 + k]`` is c_k, then c_kl for the pairs of
         :func:`quadratic_pairs` in order. Units mm^2 (twice an area), so that the
-        polynomial equals the sum of face cross products of ``runtime.model.vertex_normals``.
+        polynomial equals the sum of face cross products of ``runtime.geometry.model.vertex_normals``.
     """
     mean = np.asarray(mean, dtype=np.float64)
     basis = np.asarray(basis, dtype=np.float64)
@@ -95,7 +95,7 @@ def evaluate_normals(coefficients, alpha):
     -------
     (V, 3) float64 array
         Unit normals; ``(0, 0, 1)`` where the polynomial vanishes (as
-        ``runtime.model.vertex_normals`` does for vertices with no or only degenerate faces).
+        ``runtime.geometry.model.vertex_normals`` does for vertices with no or only degenerate faces).
     """
     coefficients = np.asarray(coefficients, dtype=np.float64)
     alpha = np.asarray(alpha, dtype=np.float64)

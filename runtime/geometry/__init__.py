@@ -1,0 +1,6 @@
+"""The face's geometry in numpy: the reference the GPU passes are tested against.
+
+- :mod:`runtime.geometry.model`: ``articulate(M, A, alpha)``, vertex normals, texture weights.
+- :mod:`runtime.geometry.normals`: exact normals of the articulated surface.
+- :mod:`runtime.geometry.organs`: the speech organs' vertices at alpha, ``rigid_transform``.
+"""
