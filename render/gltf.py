@@ -36,7 +36,8 @@ import numpy as np
 from runtime.atomic import atomic_path
 from runtime.errors import InputError
 from runtime.geometry.model import blend_textures, texture_weights, vertex_normals
-from runtime.tracks import head_pose_centre, map_to_package, split_head_pose
+from runtime.pose import head_pose_centre, split_head_pose
+from runtime.tracks.mapping import map_to_package, on_package
 
 __all__ = ["GENERATOR", "GltfError", "glb_bytes", "pose_quaternions", "read_glb", "write_glb"]
 
@@ -179,7 +180,7 @@ def glb_bytes(package, *, track=None, name=None):
 
     organ_nodes = add_organ_nodes(b, doc, package, png=_png_bytes)
     if track is not None:
-        track, pose = split_head_pose(map_to_package(track, package))
+        track, pose = split_head_pose(track if on_package(track, package) else map_to_package(track, package))
         times = b.accessor(track.times.astype(np.float32), "SCALAR", bounds=True)
         weights = b.accessor(track.values.reshape(-1).astype(np.float32), "SCALAR")
         samplers = [{"input": times, "output": weights, "interpolation": "LINEAR"}]

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from runtime.errors import InputError
 
 #: Preset names accepted by :func:`preset_camera`.
 PRESETS = ("front", "three_quarter", "profile")
@@ -193,99 +192,3 @@ def preset_camera(name, bounds, *, aspect=1.0, fov_y=30.0, fill=0.9):
                   fov_y=fov_y, near=near, far=far)
 
 
-class PoseError(InputError):
-    """A head pose that is not a finite (4, 4) rigid transform."""
-
-
-def pose_matrix(pitch_deg=0.0, yaw_deg=0.0, roll_deg=0.0, x_mm=0.0, y_mm=0.0, z_mm=0.0, *, centre=(0.0, 0.0, 0.0)):
-    """The head pose as a rigid (4, 4) model matrix: rotation about a centre, then translation.
-
-    Axes are the package's (millimetres, y up, the face looks toward +z, x toward the
-    subject's left); angles are right-handed about them:
-
-    - pitch about x: positive = chin down (a nod), the face turns toward -y;
-    - yaw about y: positive = the head turns to its left, the face toward +x;
-    - roll about z: positive = the head tilts toward its right shoulder (its left ear, +x,
-      goes up).
-
-    ``R = Rz(roll) @ Ry(yaw) @ Rx(pitch)`` (pitch applied first) about ``centre``, then the
-    translation ``(x, y, z)``: ``p' = R (p - centre) + centre + t``.
-
-    Parameters
-    ----------
-    pitch_deg, yaw_deg, roll_deg : float
-        Degrees.
-    x_mm, y_mm, z_mm : float
-        Translation, mm.
-    centre : (3,) float
-        Centre of rotation, mm; the renderer poses about its articulation bounds' centre
-        (``Renderer.pose_centre``).
-
-    Returns
-    -------
-    (4, 4) float64 array
-        Column-vector convention: ``[p', 1] = pose @ [p, 1]``.
-    """
-    values = np.array([pitch_deg, yaw_deg, roll_deg, x_mm, y_mm, z_mm], dtype=np.float64)
-    centre = np.asarray(centre, dtype=np.float64)
-    if not np.all(np.isfinite(values)) or centre.shape != (3,) or not np.all(np.isfinite(centre)):
-        raise PoseError(f"pose_matrix needs finite angles, offsets and a (3,) centre, got {values} and {centre}")
-    (cp, sp), (cy, sy), (cr, sr) = ((math.cos(a), math.sin(a)) for a in np.radians(values[:3]))
-    rx = np.array([[1.0, 0.0, 0.0], [0.0, cp, -sp], [0.0, sp, cp]])  # +z toward -y: chin down
-    ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])  # +z toward +x: to its left
-    rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])  # +x toward +y: left ear up
-    rot = rz @ ry @ rx
-    pose = np.eye(4)
-    pose[:3, :3] = rot
-    pose[:3, 3] = centre + values[3:] - rot @ centre
-    return pose
-
-
-def apply_pose(points, pose):
-    """Points posed by a (4, 4) transform (normals: ``normals @ pose[:3, :3].T``).
-
-    Parameters
-    ----------
-    points : (N, 3) float array, mm
-    pose : (4, 4) float array
-
-    Returns
-    -------
-    (N, 3) float64 array
-        ``R p + t``.
-    """
-    pose = np.asarray(pose, dtype=np.float64)
-    return np.asarray(points, dtype=np.float64) @ pose[:3, :3].T + pose[:3, 3]
-
-
-def check_pose(pose, *, name="head_pose", tolerance=1e-5):
-    """A checked rigid transform: (4, 4), finite, orthonormal rotation with det +1, last row 0 0 0 1.
-
-    Parameters
-    ----------
-    pose : (4, 4) array_like or None
-    name : str
-        For the error message.
-    tolerance : float
-        Largest deviation of ``R^T R`` from identity (float32 round trips pass).
-
-    Returns
-    -------
-    (4, 4) float64 array or None
-        None stays None (identity).
-
-    Raises
-    ------
-    PoseError
-    """
-    if pose is None:
-        return None
-    matrix = np.asarray(pose, dtype=np.float64)
-    if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
-        raise PoseError(f"{name} must be a finite (4, 4) rigid transform, got shape {matrix.shape}")
-    rot = matrix[:3, :3]
-    error = float(np.abs(rot.T @ rot - np.eye(3)).max())
-    if error > tolerance or np.linalg.det(rot) <= 0.0 or np.any(matrix[3] != (0.0, 0.0, 0.0, 1.0)):
-        raise PoseError(f"{name} must be rigid (rotation with det +1, last row 0 0 0 1): found rotation "
-                        f"error {error:.2g}, det {np.linalg.det(rot):.3g}, last row {matrix[3].tolist()}")
-    return matrix

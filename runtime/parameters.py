@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 from .errors import InputError
+from .pose import HEAD_CHANNELS, HEAD_RANGES, HEAD_UNITS, clamp_head_pose  # noqa: F401  (re-exported)
 
 __all__ = [
     "HEAD_CHANNELS",
@@ -42,33 +43,6 @@ __all__ = [
 
 #: The standard articulation parameters, in extraction order (docs/ARCHITECTURE.md, "Conventions").
 PARAMETER_NAMES = ("jaw_open", "lip_round", "lip_open", "lip_raise", "jaw_advance", "larynx")
-
-#: Optional head-pose channels of a track: rotations in degrees, translations in millimetres.
-HEAD_CHANNELS = ("head_pitch", "head_yaw", "head_roll", "head_x", "head_y", "head_z")
-HEAD_UNITS = {"head_pitch": "deg", "head_yaw": "deg", "head_roll": "deg", "head_x": "mm", "head_y": "mm",
-              "head_z": "mm"}
-#: Bounds of the head-pose channels: any angle is one within a turn; a head moved more than a
-#: metre has left the picture (degrees, millimetres).
-HEAD_RANGES = {"head_pitch": (-180.0, 180.0), "head_yaw": (-180.0, 180.0), "head_roll": (-180.0, 180.0),
-               "head_x": (-1000.0, 1000.0), "head_y": (-1000.0, 1000.0), "head_z": (-1000.0, 1000.0)}
-
-
-def clamp_head_pose(pose):
-    """Head-pose values clamped to :data:`HEAD_RANGES`.
-
-    Parameters
-    ----------
-    pose : (6,) float array, in :data:`HEAD_CHANNELS` order (degrees, millimetres)
-
-    Returns
-    -------
-    clamped : (6,) float64 array
-    outside : (6,) bool array, which values were out of range
-    """
-    pose = np.asarray(pose, dtype=np.float64)
-    bounds = np.array([HEAD_RANGES[name] for name in HEAD_CHANNELS])
-    return np.clip(pose, bounds[:, 0], bounds[:, 1]), (pose < bounds[:, 0]) | (pose > bounds[:, 1])
-
 
 class ParameterError(InputError, KeyError):
     """A channel name that cannot be used: unknown to every speaker, or absent on this one (strict).

@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.camera import Camera, articulation_bounds, check_pose, preset_camera
+from runtime.camera import Camera, articulation_bounds, preset_camera
+from runtime.pose import bounds_centre, check_pose
 from runtime.gl.articulation import ArticulationPass
 from runtime.gl.blending import (
     TEXTURE_BLENDING,
@@ -100,7 +101,7 @@ class Renderer:
     Notes
     -----
     Use as a context manager or call :meth:`release`; GL objects are never freed in
-    ``__del__``. A head pose (``head_pose=``, see :func:`runtime.camera.pose_matrix`) is a
+    ``__del__``. A head pose (``head_pose=``, see :func:`runtime.pose.pose_matrix`) is a
     (4, 4) rigid model matrix in mm for the whole head; None is the identity.
     """
 
@@ -210,8 +211,7 @@ class Renderer:
     @property
     def pose_centre(self):
         """(3,) float64 centre of the articulation bounds, mm: the centre to pose the head about."""
-        lo, hi = self.bounds
-        return 0.5 * (np.asarray(lo, dtype=np.float64) + np.asarray(hi, dtype=np.float64))
+        return bounds_centre(self.bounds)
 
     # ----------------------------------------------------------------------------------------
     # Per frame
@@ -274,7 +274,7 @@ class Renderer:
         clear : bool
             Clear colour (to ``background``) and depth first.
         head_pose : (4, 4) float array, optional
-            Rigid model matrix of the head, mm (see :func:`runtime.camera.pose_matrix`).
+            Rigid model matrix of the head, mm (see :func:`runtime.pose.pose_matrix`).
 
         Notes
         -----

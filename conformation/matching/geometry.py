@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from runtime.geometry.model import vertex_normals  # the one definition, re-exported here
+
 __all__ = ["vertex_normals", "smoothed_vertex_normals", "has_border", "median_edge",
            "roughness"]
 
@@ -28,11 +30,6 @@ def _area_normals(vertices, faces):
 
 def _unit(n):
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-
-
-def vertex_normals(vertices, faces):
-    """Area-weighted unit vertex normals (V, 3); zero for vertices in no face."""
-    return _unit(_area_normals(vertices, faces))
 
 
 def smoothed_vertex_normals(vertices, faces, passes):

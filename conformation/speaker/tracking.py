@@ -144,7 +144,7 @@ def track_mocap(package, mocap, *, max_gap=8, method="auto", warn=True, head_pos
     warn : bool, warn (:class:`TrackWarning`) about unexplained and out-of-range frames
     head_pose : bool
         Add the head motion that the skull markers' rigid fit removed as head-pose channels
-        (:data:`runtime.tracks.HEAD_CHANNELS`), so a replay moves the head as the capture did.
+        (:data:`runtime.pose.HEAD_CHANNELS`), so a replay moves the head as the capture did.
 
     Returns
     -------
@@ -152,7 +152,8 @@ def track_mocap(package, mocap, *, max_gap=8, method="auto", warn=True, head_pos
     ``fit_rms_mm`` (all frames), ``frame_fit_rms_mm`` (T,), ``unexplained_frames`` and
     ``outside_range_frames`` (frame indices), ``head_residual_rms_mm``, ``gaps``
     """
-    from runtime.tracks import HEAD_CHANNELS, Track, head_pose_centre, head_pose_channels
+    from runtime.pose import HEAD_CHANNELS, head_pose_centre, head_pose_channels
+    from runtime.tracks.timeline import Track
 
     flesh = package.fleshpoints
     if not flesh:

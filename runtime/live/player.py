@@ -43,17 +43,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from runtime.camera import pose_matrix
 from runtime.errors import InputError, OutputError
 from runtime.limits import check_frame_count
-from runtime.parameters import (
-    HEAD_CHANNELS,
-    ParameterWarning,
-    alpha_vector,
-    clamp_head_pose,
-    ignored_note,
-    sort_names,
-)
+from runtime.parameters import ParameterWarning, alpha_vector, ignored_note, sort_names
+from runtime.pose import HEAD_CHANNELS, clamp_head_pose, pose_matrix, split_head_values
+from runtime.tracks.timeline import clamp_values
 
 #: Parsed samples the reader may be ahead of the renderer in as-fast-as-possible mode.
 FAST_QUEUE_SAMPLES = 64
@@ -117,7 +111,7 @@ class LineParser:
         A line naming a standard parameter the speaker lacks is an error (the line is skipped)
         instead of that name being ignored.
     centre : (3,) float, optional
-        The head pose's centre (:func:`runtime.tracks.head_pose_centre`); without it head-pose
+        The head pose's centre (:func:`runtime.pose.head_pose_centre`); without it head-pose
         channels count as absent on this speaker.
     """
 
@@ -156,21 +150,19 @@ class LineParser:
         else:
             t, values = self._csv(text)
         pose = None
-        if self.centre is not None and any(name in HEAD_CHANNELS for name in values):
-            head = alpha_vector({k: v for k, v in values.items() if k in HEAD_CHANNELS}, HEAD_CHANNELS)
-            head, outside = clamp_head_pose(head)      # as tracks do: a turn, a metre
-            self.clamped += int(outside.sum())
-            pose = pose_matrix(*head, centre=self.centre)
-            values = {k: v for k, v in values.items() if k not in HEAD_CHANNELS}
+        if self.centre is not None:
+            values, head = split_head_values(values)
+            if head:
+                head, outside = clamp_head_pose(alpha_vector(head, HEAD_CHANNELS))  # as tracks: a turn, a metre
+                self.clamped += int(outside.sum())
+                pose = pose_matrix(*head, centre=self.centre)
         ignored = set()
         alpha = alpha_vector(values, self.names, speaker=self.speaker, strict=self.strict, ignored=ignored)
         self._note(ignored)
         if t is not None and (not isinstance(t, (int, float)) or isinstance(t, bool) or not math.isfinite(t) or t < 0):
             raise ValueError(f"t: expected a finite time >= 0 in seconds, found {t!r}")
-        outside = (alpha < self.lo) | (alpha > self.hi)
-        if outside.any():
-            self.clamped += int(outside.sum())
-            np.clip(alpha, self.lo, self.hi, out=alpha)
+        alpha, outside = clamp_values(alpha, self.lo, self.hi)
+        self.clamped += int(outside.sum())
         return Sample(number, None if t is None else float(t), alpha, received, pose)
 
     def _json(self, text):

@@ -68,7 +68,7 @@ import numpy as np
 from runtime.errors import InputError
 from runtime.mpeg4.fap_files import (FAP_COUNT, FAP_GEOMETRY, FAP_NAMES, UNIDIRECTIONAL_FAPS, FapFormatError, FapStream,
                         read_fap, write_fap)
-from runtime.parameters import HEAD_CHANNELS
+from runtime.pose import HEAD_CHANNELS
 from runtime.lipsync.phonemes import MPEG4_VISEMES, viseme_table
 from runtime.tracks.timeline import Track, resample
 

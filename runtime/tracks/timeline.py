@@ -21,7 +21,7 @@ from runtime.limits import check_frame_count
 
 RESAMPLE_METHODS = ("linear", "cubic")
 
-__all__ = ["RESAMPLE_METHODS", "ClampWarning", "Track", "clamp", "frame_times", "resample"]
+__all__ = ["RESAMPLE_METHODS", "ClampWarning", "Track", "clamp", "clamp_values", "frame_times", "resample"]
 
 
 class ClampWarning(UserWarning):
@@ -260,6 +260,25 @@ def resample(track, fps, *, method="linear", duration=None, max_frames=None):
 # Clamping
 
 
+def clamp_values(values, lo, hi):
+    """Values within ranges: the one range clamp of tracks, streams, head poses and ``--param``.
+
+    Parameters
+    ----------
+    values : (..., P) float array
+    lo, hi : float or (P,) float array
+        Lower and upper bounds per column (SD units, degrees or mm as the column is).
+
+    Returns
+    -------
+    clamped : (..., P) float64 array
+    outside : (..., P) bool array, which values were out of range
+    """
+    values = np.asarray(values, dtype=np.float64)
+    outside = (values < lo) | (values > hi)
+    return np.clip(values, lo, hi), outside
+
+
 def clamp(track, lo, hi, *, warn=True):
     """Clamp every parameter to its range.
 
@@ -284,7 +303,7 @@ def clamp(track, lo, hi, *, warn=True):
     hi = np.broadcast_to(np.asarray(hi, dtype=np.float64), (p,))
     if np.any(~np.isfinite(lo)) or np.any(~np.isfinite(hi)) or np.any(lo > hi):
         raise ValueError(f"bounds must be finite with lo <= hi, got lo={lo.tolist()}, hi={hi.tolist()}")
-    outside = (track.values < lo) | (track.values > hi)
+    values, outside = clamp_values(track.values, lo, hi)
     n = int(outside.sum())
     if n and warn:
         per = ", ".join(f"{name} {c}" for name, c in zip(track.parameters, outside.sum(axis=0)) if c)
@@ -293,4 +312,4 @@ def clamp(track, lo, hi, *, warn=True):
             ClampWarning,
             stacklevel=2,
         )
-    return Track(track.times, np.clip(track.values, lo, hi), track.parameters), n
+    return Track(track.times, values, track.parameters), n

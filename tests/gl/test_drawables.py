@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from runtime.camera import pose_matrix
+from runtime.pose import pose_matrix
 from runtime.gl.surface import RigidSurface
 
 pytestmark = pytest.mark.gl

@@ -1,4 +1,4 @@
-"""The head pose on the GPU against the numpy-posed mesh (runtime.camera.pose_matrix)."""
+"""The head pose on the GPU against the numpy-posed mesh (runtime.pose.pose_matrix)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from runtime.camera import PoseError, apply_pose, pose_matrix
+from runtime.pose import PoseError, apply_pose, pose_matrix
 
 pytestmark = pytest.mark.gl
 

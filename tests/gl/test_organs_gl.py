@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from runtime.camera import Camera, pose_matrix
+from runtime.camera import Camera
+from runtime.pose import pose_matrix
 from runtime.geometry.organs import organ_vertices
 from runtime.package import LinearMotion, Organ, RigidMotion, RigidStep
 

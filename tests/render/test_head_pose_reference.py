@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from render.reference import ReferenceRenderer, depth_agreement, silhouette_iou
-from runtime.camera import apply_pose, pose_matrix, preset_camera
+from runtime.camera import preset_camera
+from runtime.pose import apply_pose, pose_matrix
 from runtime.renderer import Renderer
 
 pytestmark = [pytest.mark.render, pytest.mark.gl]

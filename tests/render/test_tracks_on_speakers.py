@@ -197,7 +197,7 @@ def test_stream_lines_turn_the_head(tmp_path, backend, mpeg4_phantom, monkeypatc
 
 def test_head_turned_golden(phantom, golden, backend):
     """The phantom turned and tilted: the golden shows the head posed about its centre."""
-    from runtime.camera import pose_matrix
+    from runtime.pose import pose_matrix
     from runtime.renderer import Renderer
     from runtime.tracks import head_pose_centre
 

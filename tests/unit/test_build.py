@@ -91,7 +91,7 @@ def test_cli_build_and_track(phantom_build, tmp_path):
 
 
 def test_track_writes_the_head_motion_the_phantom_made(phantom_build):
-    from runtime.camera import pose_matrix
+    from runtime.pose import pose_matrix
     from runtime.tracks import head_pose_centre
 
     _, _, held, _, result, root = phantom_build

@@ -34,7 +34,7 @@ def _public_exceptions():
 
 def test_the_walk_finds_the_known_errors():
     names = set(_public_exceptions())
-    assert {"runtime.package.records.PackageFormatError", "runtime.tracks.TrackFormatError",
+    assert {"runtime.package.records.PackageFormatError", "runtime.tracks.files.TrackFormatError",
             "talkinghead.errors.UserError"} <= names
 
 
@@ -45,7 +45,7 @@ def test_every_public_error_is_an_input_error(name):
 
 
 def test_the_cli_takes_any_input_error_for_a_user_error_and_nothing_else():
-    from talkinghead.commands import is_user_error
+    from talkinghead.errors import is_user_error
 
     class NewFormatError(InputError):
         """A format error added later, which nobody listed anywhere."""

@@ -79,8 +79,8 @@ def test_track_becomes_weight_animation(package):
 
 
 def _rotation(pitch, yaw, roll):
-    """The renderer's head rotation (runtime.camera.pose_matrix), degrees."""
-    from runtime.camera import pose_matrix
+    """The renderer's head rotation (runtime.pose.pose_matrix), degrees."""
+    from runtime.pose import pose_matrix
 
     return pose_matrix(pitch, yaw, roll)[:3, :3]
 

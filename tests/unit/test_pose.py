@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from runtime.camera import PoseError, apply_pose, check_pose, pose_matrix
+from runtime.pose import PoseError, apply_pose, check_pose, pose_matrix
 from runtime.errors import InputError
 
 NOSE = np.array([0.0, 0.0, 1.0])  # the face looks toward +z

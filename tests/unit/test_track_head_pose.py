@@ -30,7 +30,7 @@ def test_the_replayed_head_follows_the_captured_skull_markers(facecap):
     from conformation.speaker.sessions import rigid_fit
     from conformation.speaker.tracking import track_mocap
     from conformation.speaker.transfer import place
-    from runtime.camera import apply_pose, pose_matrix
+    from runtime.pose import apply_pose, pose_matrix
     from runtime.tracks import head_pose_centre
 
     package, c3d = facecap

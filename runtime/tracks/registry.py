@@ -1,0 +1,78 @@
+"""Any track file by its suffix: the one registry of the formats a track is read from.
+
+CSV and JSON tracks (:mod:`runtime.tracks.files`), MPEG-4 ``.fap`` streams
+(:mod:`runtime.mpeg4.fap_files`, through the package's FAP basis) and phoneme timings
+(:mod:`runtime.lipsync.phonemes`). A new format is one reader in :data:`FORMATS`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from runtime.lipsync.phonemes import phoneme_track
+from runtime.mpeg4.basis import faps_to_track
+from runtime.mpeg4.fap_files import read_fap
+from runtime.tracks.files import TRACK_SUFFIXES, TrackFormatError, read_track
+from runtime.tracks.mapping import map_to_package
+
+__all__ = ["FAP_SUFFIX", "FORMATS", "PHONEME_SUFFIXES", "read_any_track"]
+
+PHONEME_SUFFIXES = (".txt", ".tsv", ".lab")
+FAP_SUFFIX = ".fap"
+
+
+def _track_file(path, package, fps, max_frames):
+    return read_track(path, parameters=None if package is None else package.parameter_names)
+
+
+def _fap_stream(path, package, fps, max_frames):
+    if package is None:
+        raise TrackFormatError(path, "a .fap stream becomes a track through a package (FAPs are "
+                               "displacements of its feature points): give a package")
+    return faps_to_track(read_fap(path), package)
+
+
+def _phoneme_timings(path, package, fps, max_frames):
+    return phoneme_track(path, fps=fps, package=package, max_frames=max_frames)
+
+
+#: suffix -> reader ``(path, package, fps, max_frames) -> Track``.
+FORMATS = {**{s: _track_file for s in TRACK_SUFFIXES}, FAP_SUFFIX: _fap_stream,
+           **{s: _phoneme_timings for s in PHONEME_SUFFIXES}}
+
+
+def read_any_track(path, *, package=None, fps=25.0, strict=False, max_frames=None):
+    """A track from any supported file: CSV/JSON track, MPEG-4 ``.fap`` stream, phoneme timings.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.csv``, ``.json``, ``.fap``, or a phoneme timing file (``.txt``, ``.tsv``, ``.lab``).
+    package : ConformationPackage, optional
+        Required for ``.fap`` (FAPs are feature-point displacements of a face: the package needs
+        FDP points and FAPUs). With a package the result is on its parameters
+        (:func:`map_to_package`), and a phoneme track uses its viseme frames.
+    fps : float
+        Frame rate of a phoneme track.
+    max_frames : int, optional
+        Refuse phoneme timings that would make more frames (default
+        :data:`runtime.limits.MAX_FRAMES`).
+    strict : bool
+        Refuse track channels the package lacks instead of leaving them out with a warning.
+
+    Returns
+    -------
+    Track
+
+    Raises
+    ------
+    TrackFormatError
+        An unsupported extension, a ``.fap`` without a package, or malformed content (the
+        format's own error: ``FapFormatError``, ``PhonemeFormatError``).
+    """
+    suffix = Path(path).suffix.lower()
+    if suffix not in FORMATS:
+        raise TrackFormatError(path, f"unsupported input {suffix!r}: expected .csv, .json, .fap or a phoneme "
+                               f"file ({', '.join(PHONEME_SUFFIXES)})")
+    track = FORMATS[suffix](path, package, fps, max_frames)
+    return track if package is None else map_to_package(track, package, strict=strict, where=path)
