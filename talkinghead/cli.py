@@ -17,6 +17,7 @@ import warnings
 from pathlib import Path
 
 from . import commands
+from .errors import UserError, is_user_error
 
 EXIT_USER_ERROR = 2
 
@@ -110,7 +111,7 @@ def main(argv=None):
         print(f"talkinghead {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as error:
-        if not commands.is_user_error(error):
+        if not is_user_error(error):
             raise
         print(f"talkinghead {args.command}: error: {one_line(error)}", file=sys.stderr)
         return getattr(args, "user_error_status", EXIT_USER_ERROR)
@@ -136,9 +137,9 @@ def _refuse_output_over_input(args):
             if not (isinstance(item, Path) and _same_file(item, output)):
                 continue
             if name in side_outputs:
-                raise commands.UserError(f"{output}: -o and --{name.replace('_', '-')} name the same file: "
+                raise UserError(f"{output}: -o and --{name.replace('_', '-')} name the same file: "
                                          "give each output its own name")
-            raise commands.UserError(f"{output}: the output is also an input ({name.upper()}); writing it "
+            raise UserError(f"{output}: the output is also an input ({name.upper()}); writing it "
                                      "would destroy that input: choose another output name")
 
 

@@ -12,19 +12,19 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["add_parser", "run"]
+__all__ = ["register_match", "run"]
 
 
-def add_parser(subparsers):
+def register_match(subparsers, formatter):
     """Register the ``match`` subcommand on an argparse ``subparsers`` object."""
     p = subparsers.add_parser(
         "match",
         help="match (deform) a source mesh onto a target mesh or point set",
-        description="Rigid [+ similarity/affine] + hierarchical trilinear-lattice matching of "
-                    "SOURCE onto TARGET (meshes through trimesh: OBJ, PLY, STL, GLB; a file "
-                    "without faces is a point set). Writes the matched source mesh and a JSON "
-                    "report of distances both ways, per-landmark errors and per-stage "
-                    "iterations and times.")
+        description="Rigid [+ similarity/affine] + hierarchical trilinear-lattice matching of SOURCE onto\n"
+                    "TARGET (meshes through trimesh: OBJ, PLY, STL, GLB; a file without faces is a point\n"
+                    "set). Writes the matched source mesh and a JSON report of distances both ways,\n"
+                    "per-landmark errors and per-stage iterations and times.",
+        formatter_class=formatter)
     p.add_argument("source", metavar="SOURCE", help="source mesh file")
     p.add_argument("target", metavar="TARGET", help="target mesh or point-set file")
     p.add_argument("--landmarks", nargs=2, metavar=("SRC.json", "TGT.json"),

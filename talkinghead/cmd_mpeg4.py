@@ -1,87 +1,15 @@
 """MPEG-4 subcommands: ``convert`` (tracks <-> .fap, phonemes -> track) and ``export`` (glTF).
 
-``read_any_track`` (:func:`runtime.tracks.read_any_track` with the phantom-derived FDP guess for
-packages without feature points) is what ``play`` and ``export`` read tracks with.
-Heavy imports happen inside the handlers (see :mod:`talkinghead.commands`).
+Tracks are read by :func:`talkinghead.inputs.read_any_track`, as ``play`` reads them. Heavy
+imports happen inside the handlers (see :mod:`talkinghead.commands`).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from runtime.errors import InputError
-
-from .options import add_max_frames, frame_rate
-
-
-class ConvertError(InputError):
-    """A conversion the user asked for cannot be done (format, missing --package)."""
-
-
-def mpeg4_package(package):
-    """The package, for a ``.fap`` stream: it must carry its own FDP points (a build measures
-    them on the speaker); a package without them is refused rather than given guessed ones."""
-    if not package.fdp:
-        raise ConvertError(f"package {package.speaker!r} has no MPEG-4 feature points (manifest 'fdp'): a .fap "
-                           "stream cannot be mapped onto it; rebuild it with `talkinghead build`, which measures them")
-    return package
-
-
-def read_any_track(path, *, package=None, fps=25.0, strict=False, max_frames=None):
-    """:func:`runtime.tracks.read_any_track`; a ``.fap`` needs a package with FDP points
-    (:func:`mpeg4_package`)."""
-    from runtime.tracks import FAP_SUFFIX
-    from runtime.tracks import read_any_track as read
-
-    if Path(path).suffix.lower() == FAP_SUFFIX:
-        if package is None:
-            raise ConvertError(f"{path}: a .fap stream becomes a track through a package: give --package PKG")
-        package = mpeg4_package(package)
-    return read(path, package=package, fps=fps, strict=strict, max_frames=max_frames)
-
-
-def add_strict(parser):
-    """``--strict``: refuse track channels the speaker lacks instead of ignoring them."""
-    parser.add_argument(
-        "--strict", action="store_true",
-        help="refuse a track channel that is not a parameter of this speaker (default: leave it\n"
-        "out with a warning, e.g. larynx on a speaker built without throat markers)",
-    )
-
-
-def read_play_input(path, *, package, fps=25.0, phonemes=False, audio=None, strict=False, max_frames=None):
-    """The track ``play`` plays from ``path``, and how long its video lasts.
-
-    Parameters
-    ----------
-    path : Path
-        A track, a ``.fap`` stream or a phoneme timing file (see :func:`read_any_track`).
-    package : ConformationPackage
-    fps : float
-    phonemes : bool
-        ``path`` holds phoneme timings: with ``audio`` the video lasts as long as the longer of
-        the two, since timings may end before the recording does.
-    audio : Path, optional
-    strict : bool
-        Refuse track channels the package lacks (see :func:`runtime.tracks.map_to_package`).
-
-    Returns
-    -------
-    track : runtime.tracks.Track
-    duration : float or None
-        Seconds of video; None for the track's own duration.
-    """
-    from runtime.tracks import PHONEME_SUFFIXES
-
-    if phonemes and Path(path).suffix.lower() not in PHONEME_SUFFIXES:
-        raise ConvertError(f"{path}: --phonemes: expected a phoneme timing file ({', '.join(PHONEME_SUFFIXES)}), "
-                           f"found {Path(path).suffix or 'no suffix'!r}")
-    track = read_any_track(path, package=package, fps=fps, strict=strict, max_frames=max_frames)
-    if not phonemes or audio is None:
-        return track, None
-    from render.video import audio_duration
-
-    return track, max(track.duration, audio_duration(audio))
+from .inputs import ConvertError, mpeg4_package, read_any_track  # noqa: F401  (mpeg4_package: public here too)
+from .options import add_max_frames, add_strict, frame_rate
 
 
 def register_convert(subparsers, formatter):
@@ -108,12 +36,7 @@ def register_convert(subparsers, formatter):
 
 def run_convert(args):
     from runtime.package import load_package
-    from runtime.tracks import (
-        TRACK_SUFFIXES,
-        clamp_to_package,
-        map_to_package,
-        write_track,
-    )
+    from runtime.tracks import TRACK_SUFFIXES, clamp_to_package, write_track
 
     package = load_package(args.package) if args.package else None
     track = read_any_track(args.input, package=package, fps=args.fps, strict=args.strict, max_frames=args.max_frames)
@@ -126,7 +49,7 @@ def run_convert(args):
 
         if package is None:
             raise ConvertError(f"{args.output}: a .fap stream is made through a package: give --package PKG")
-        track = clamp_to_package(map_to_package(track, package, strict=args.strict), package)[0]
+        track = clamp_to_package(track, package)[0]        # read onto the package already
         stream = track_to_faps(track, mpeg4_package(package), fps=args.fps, max_frames=args.max_frames)
         write_fap(stream, args.output, form=args.fap_form)
         what = f"{stream.n_frames} frames at {stream.fps:g} fps, {int(stream.mask[0].sum())} FAPs"
@@ -156,7 +79,7 @@ def register_export(subparsers, formatter):
 def run_export(args):
     from render.gltf import write_glb
     from runtime.package import load_package
-    from runtime.tracks import clamp_to_package, map_to_package
+    from runtime.tracks import clamp_to_package
 
     if args.output.suffix.lower() != ".glb":
         raise ConvertError(f"{args.output}: expected a .glb output (binary glTF)")
@@ -165,7 +88,7 @@ def run_export(args):
         if args.track else None
     if track is not None:
         # An animation plays what the package can show: a glTF viewer would extrapolate 1e300.
-        track = clamp_to_package(map_to_package(track, package, strict=args.strict), package)[0]
+        track = clamp_to_package(track, package)[0]        # read onto the package already
     write_glb(package, args.output, track=track)
     extra = f", animation {track.duration:.2f} s" if track is not None else ""
     print(f"wrote {args.output}: {package.n_vertices} vertices, {package.n_parameters} morph targets{extra}")

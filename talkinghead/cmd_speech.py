@@ -20,6 +20,7 @@ from pathlib import Path
 from runtime.errors import InputError
 
 from . import options, playback
+from .inputs import mouth_package, mpeg4_package, phones_track
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
 TRACK_SUFFIXES = (".csv", ".json")
@@ -58,27 +59,6 @@ def _package(path, *, quiet):
     return package, mouth_package(package, where=path, report=(lambda _: None) if quiet else print)
 
 
-def mouth_package(package, *, where, report=print):
-    """The package with the mouth feature points the lip contacts need, or itself without them.
-
-    Parameters
-    ----------
-    package : ConformationPackage
-    where : str or Path
-        The package's name, for the note.
-    report : callable
-        Given the note when no feature points can be found (``print``, ``warnings.warn``).
-    """
-    from .cmd_mpeg4 import mpeg4_package
-
-    try:
-        return mpeg4_package(package)
-    except InputError as error:
-        # No mouth corners to find the feature points from: the plain coarticulation still works.
-        report(f"{where}: no mouth feature points ({error}); lips close by the viseme table alone")
-        return package
-
-
 def _bar(quiet, total, desc, unit):
     from render.progress import progress_bar
 
@@ -92,15 +72,6 @@ def _bar(quiet, total, desc, unit):
             state["done"] = int(done)
 
     return bar, update
-
-
-def phones_track(phones, package, track_package, fps, *, max_frames=None):
-    """The coarticulated track of timed phones in ``package``'s parameters (contacts from ``track_package``)."""
-    from runtime.lipsync.phonemes import phone_segments, segments_track
-
-    segments = phone_segments(phones)
-    return segments_track(segments, fps=fps, package=track_package, names=package.parameter_names,
-                          max_frames=max_frames)
 
 
 @contextlib.contextmanager
@@ -160,7 +131,6 @@ def _write_outputs(args, phones, track, package, *, audio, duration, where, stag
     elif suffix == ".fap":
         from runtime.mpeg4.basis import track_to_faps, write_fap
 
-        from .cmd_mpeg4 import mpeg4_package
 
         stream = track_to_faps(track, mpeg4_package(package), fps=args.fps, max_frames=args.max_frames)
         write_fap(stream, args.output)

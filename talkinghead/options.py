@@ -155,3 +155,12 @@ def view_of(args):
 
 def add_quiet(parser):
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+def add_strict(parser):
+    """``--strict``: refuse track channels the speaker lacks instead of ignoring them."""
+    parser.add_argument(
+        "--strict", action="store_true",
+        help="refuse a track channel that is not a parameter of this speaker (default: leave it\n"
+        "out with a warning, e.g. larynx on a speaker built without throat markers)",
+    )

@@ -130,13 +130,15 @@ def play_on(renderer, package, track, output, *, fps=25.0, audio=None, interpola
     -------
     PlayResult
     """
-    from runtime.tracks import (clamp_to_package, head_pose_centre, head_pose_matrices, map_to_package, resample,
-                                split_head_pose)
+    from runtime.pose import head_pose_centre, head_pose_matrices, split_head_pose
+    from runtime.tracks.mapping import clamp_to_package, map_to_package, on_package
+    from runtime.tracks.timeline import resample
 
     _check_audio(audio)
     if renderer.components == 4 and _is_video(output):
         raise PlaybackError("a transparent background needs an image output (.png, .exr, .tif), not video")
-    track = map_to_package(track, package, strict=strict)
+    if not on_package(track, package):        # the CLI's readers give tracks already on it
+        track = map_to_package(track, package, strict=strict)
     resampled, clamped = clamp_to_package(resample(track, fps, method=interpolation, duration=duration,
                                                    max_frames=max_frames), package)
     frames, pose = split_head_pose(resampled)
@@ -190,7 +192,7 @@ def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=F
     import sys
 
     from runtime.live.player import LineParser, RawSink, StreamPlayer
-    from runtime.tracks import head_pose_centre
+    from runtime.pose import head_pose_centre
 
     parser = LineParser(package.parameter_names, [p.min for p in package.parameters],
                         [p.max for p in package.parameters], speaker=package.speaker, strict=strict,
@@ -215,7 +217,7 @@ def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=F
 
 def render_still(package, alpha, output, *, view=View(), head_pose=None):
     """Render one pose to an image file (any format OpenImageIO writes); ``head_pose`` (4, 4)
-    turns the head (:func:`runtime.camera.pose_matrix`)."""
+    turns the head (:func:`runtime.pose.pose_matrix`)."""
     from render.images import write_image
 
     if Path(output).suffix.lower() not in IMAGE_SUFFIXES:

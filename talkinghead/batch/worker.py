@@ -40,7 +40,7 @@ def share_cores(cores):
 def describe_error(error):
     """One line for the summary: the CLI's message for user errors, the type too for bugs."""
     from ..cli import one_line
-    from ..commands import is_user_error
+    from ..errors import is_user_error
 
     text = one_line(error)
     return text if is_user_error(error) else f"{type(error).__name__}: {text}"
@@ -53,10 +53,10 @@ def _driver(job, package, mouth, scratch):
     contacts on ``mouth()``, the package with mouth feature points), its speech written into
     ``scratch`` as the video's audio.
     """
-    from .. import cmd_mpeg4, cmd_speech
+    from ..inputs import phones_track, read_play_input
 
     if job.driver != "text":
-        track, duration = cmd_mpeg4.read_play_input(
+        track, duration = read_play_input(
             job.source, package=package, fps=job.fps, phonemes=job.driver == "phonemes", audio=job.audio
         )
         return track, duration, job.audio
@@ -64,7 +64,7 @@ def _driver(job, package, mouth, scratch):
     from speech.espeak import synthesise
 
     synthesis = synthesise(job.source, voice=job.voice, rate=job.rate)
-    track = cmd_speech.phones_track(synthesis.phones, package, mouth(), job.fps)
+    track = phones_track(synthesis.phones, package, mouth(), job.fps)
     if not job.is_video:
         return track, synthesis.duration, None
     audio = scratch / "speech.wav"
@@ -136,7 +136,7 @@ class WorkerState:
 
     def _mouth(self, digest, job, package):
         """The package with mouth feature points, for a text job's lip contacts (made once)."""
-        from ..cmd_speech import mouth_package
+        from ..inputs import mouth_package
 
         return self._mouths.get(digest, lambda: mouth_package(package, where=job.package, report=warnings.warn))
 

@@ -225,7 +225,7 @@ def test_cli_writes_mesh_report_and_pictures(tmp_path):
     (tmp_path / "t.json").write_text(json.dumps(
         {k: warp(v[[i]])[0].tolist() for k, i in (("a", 0), ("b", 5), ("c", 11))}))
     parser = argparse.ArgumentParser()
-    cmd_match.add_parser(parser.add_subparsers(dest="command"))
+    cmd_match.register_match(parser.add_subparsers(dest="command"), argparse.RawDescriptionHelpFormatter)
     out = tmp_path / "out.ply"
     args = parser.parse_args(["match", str(tmp_path / "src.ply"), str(tmp_path / "tgt.obj"),
                               "--landmarks", str(tmp_path / "s.json"), str(tmp_path / "t.json"),
@@ -254,7 +254,7 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     from talkinghead import cmd_match
 
     parser = argparse.ArgumentParser()
-    cmd_match.add_parser(parser.add_subparsers(dest="command"))
+    cmd_match.register_match(parser.add_subparsers(dest="command"), argparse.RawDescriptionHelpFormatter)
     out = tmp_path / "out.ply"
     args = parser.parse_args(["match", str(tmp_path / "missing.ply"), str(tmp_path / "t.ply"),
                               "-o", str(out), "--report", str(tmp_path / "r.json")])
