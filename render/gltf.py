@@ -36,7 +36,7 @@ import numpy as np
 from runtime.atomic import atomic_path
 from runtime.errors import InputError
 from runtime.geometry.model import blend_textures, texture_weights, vertex_normals
-from runtime.pose import head_pose_centre, split_head_pose
+from runtime.pose import head_pose_centre, pose_quaternions, split_head_pose
 from runtime.tracks.mapping import map_to_package, on_package
 
 __all__ = ["GENERATOR", "GltfError", "glb_bytes", "pose_quaternions", "read_glb", "write_glb"]
@@ -208,35 +208,6 @@ def glb_bytes(package, *, track=None, name=None):
     total = 12 + 8 + len(text) + 8 + len(blob)
     return (struct.pack("<III", _MAGIC, 2, total) + struct.pack("<II", len(text), _JSON) + text
             + struct.pack("<II", len(blob), _BIN) + blob)
-
-
-def pose_quaternions(angles):
-    """Unit quaternions (x, y, z, w) of ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
-
-    Parameters
-    ----------
-    angles : (N, 3) float array
-        pitch, yaw, roll in degrees (about x, y, z; right-handed).
-
-    Returns
-    -------
-    (N, 4) float64, glTF's component order; the first with ``w >= 0``, each next one of the sign
-    nearest the one before it (so glTF's slerp between samples takes the short way).
-    """
-    half = np.radians(np.asarray(angles, dtype=np.float64)) / 2
-    c, s = np.cos(half), np.sin(half)
-    # q = qz * qy * qx (Hamilton product, the rotation applied right to left)
-    w = c[:, 2] * c[:, 1] * c[:, 0] + s[:, 2] * s[:, 1] * s[:, 0]
-    x = c[:, 2] * c[:, 1] * s[:, 0] - s[:, 2] * s[:, 1] * c[:, 0]
-    y = c[:, 2] * s[:, 1] * c[:, 0] + s[:, 2] * c[:, 1] * s[:, 0]
-    z = s[:, 2] * c[:, 1] * c[:, 0] - c[:, 2] * s[:, 1] * s[:, 0]
-    q = np.stack([x, y, z, w], axis=1)
-    if len(q) and q[0, 3] < 0:
-        q[0] = -q[0]
-    for i in range(1, len(q)):
-        if q[i] @ q[i - 1] < 0:
-            q[i] = -q[i]
-    return q
 
 
 def write_glb(package, path, *, track=None, name=None):

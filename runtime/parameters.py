@@ -13,7 +13,7 @@ channels, and each name is one of three kinds for a given speaker:
 - **unknown**: a name no speaker has (a typo); always an error that lists the known names.
 
 The head-pose channels of :data:`HEAD_CHANNELS` (degrees and millimetres) belong to every
-speaker: they move the head rigidly, not the face (see :mod:`runtime.tracks`).
+speaker: they move the head rigidly, not the face (see :mod:`runtime.pose`, which defines them).
 
 Only the standard library and numpy are used here (the runtime's layering rule).
 """

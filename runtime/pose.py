@@ -36,6 +36,7 @@ __all__ = [
     "head_pose_channels",
     "head_pose_matrices",
     "pose_matrix",
+    "pose_quaternions",
     "split_head_pose",
     "split_head_values",
 ]
@@ -231,6 +232,35 @@ def pose_matrix(pitch_deg=0.0, yaw_deg=0.0, roll_deg=0.0, x_mm=0.0, y_mm=0.0, z_
     pose[:3, :3] = rot
     pose[:3, 3] = centre + values[3:] - rot @ centre
     return pose
+
+
+def pose_quaternions(angles):
+    """Unit quaternions (x, y, z, w) of ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
+
+    Parameters
+    ----------
+    angles : (N, 3) float array
+        pitch, yaw, roll in degrees (about x, y, z; right-handed).
+
+    Returns
+    -------
+    (N, 4) float64, glTF's component order; the first with ``w >= 0``, each next one of the sign
+    nearest the one before it (so glTF's slerp between samples takes the short way).
+    """
+    half = np.radians(np.asarray(angles, dtype=np.float64)) / 2
+    c, s = np.cos(half), np.sin(half)
+    # q = qz * qy * qx (Hamilton product, the rotation applied right to left)
+    w = c[:, 2] * c[:, 1] * c[:, 0] + s[:, 2] * s[:, 1] * s[:, 0]
+    x = c[:, 2] * c[:, 1] * s[:, 0] - s[:, 2] * s[:, 1] * c[:, 0]
+    y = c[:, 2] * s[:, 1] * c[:, 0] + s[:, 2] * c[:, 1] * s[:, 0]
+    z = s[:, 2] * c[:, 1] * c[:, 0] - c[:, 2] * s[:, 1] * s[:, 0]
+    q = np.stack([x, y, z, w], axis=1)
+    if len(q) and q[0, 3] < 0:
+        q[0] = -q[0]
+    for i in range(1, len(q)):
+        if q[i] @ q[i - 1] < 0:
+            q[i] = -q[i]
+    return q
 
 
 def apply_pose(points, pose):
