@@ -1,5 +1,5 @@
 """Pinhole cameras for the renderer: an explicit :class:`Camera`, presets fitted to a mesh, and
-the head pose (:func:`pose_matrix`, the numpy reference of the renderer's model matrix).
+the articulation bounds they frame. The head pose is :mod:`runtime.pose`'s.
 
 Conventions (docs/ARCHITECTURE.md, "Conventions"): millimetres, right-handed, y up, the face
 looks toward +z, x toward the subject's left. View space is OpenGL's (camera looks along -z); image row 0 is the top.
