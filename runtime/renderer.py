@@ -1,7 +1,7 @@
 """Real-time renderer: GPU articulation, exact deforming normals and texture blending (moderngl).
 
 :class:`Renderer` is a thin front over the rooms of :mod:`runtime.gl`: it checks its inputs,
-owns the context and composes the passes. M, A, the normal polynomial (:mod:`runtime.normals`)
+owns the context and composes the passes. M, A, the normal polynomial (:mod:`runtime.geometry.normals`)
 and the K textures are uploaded once; per frame only alpha (P floats), the normal polynomial's
 monomials of alpha, the K texture weights and the head pose go to the GPU. A frame is:
 
@@ -9,7 +9,7 @@ monomials of alpha, the K texture weights and the head pose go to the GPU. A fra
    ``P(alpha) = M + sum_k alpha_k A_k`` (Eq. 4) and the exact area-weighted normal, into a
    vertex buffer; skipped when alpha did not change;
 2. texture blend (:mod:`runtime.gl.blending`, ``per_texel`` only): ``sum_k w_k T_k`` with
-   ``runtime.model.texture_weights``, at texture resolution, into an RGBA8 albedo texture;
+   ``runtime.geometry.model.texture_weights``, at texture resolution, into an RGBA8 albedo texture;
    skipped when the weights did not change;
 3. draw (:mod:`runtime.gl.surface`): every drawable (the head, its organs, any attached mesh) into
    one target with its own model matrix (the head pose), key light + ambient, MSAA; then
@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.camera import Camera, articulation_bounds, check_pose, preset_camera
+from runtime.camera import Camera, articulation_bounds, preset_camera
+from runtime.pose import bounds_centre, check_pose
 from runtime.gl.articulation import ArticulationPass
 from runtime.gl.blending import (
     TEXTURE_BLENDING,
@@ -100,7 +101,7 @@ class Renderer:
     Notes
     -----
     Use as a context manager or call :meth:`release`; GL objects are never freed in
-    ``__del__``. A head pose (``head_pose=``, see :func:`runtime.camera.pose_matrix`) is a
+    ``__del__``. A head pose (``head_pose=``, see :func:`runtime.pose.pose_matrix`) is a
     (4, 4) rigid model matrix in mm for the whole head; None is the identity.
     """
 
@@ -210,8 +211,7 @@ class Renderer:
     @property
     def pose_centre(self):
         """(3,) float64 centre of the articulation bounds, mm: the centre to pose the head about."""
-        lo, hi = self.bounds
-        return 0.5 * (np.asarray(lo, dtype=np.float64) + np.asarray(hi, dtype=np.float64))
+        return bounds_centre(self.bounds)
 
     # ----------------------------------------------------------------------------------------
     # Per frame
@@ -274,7 +274,7 @@ class Renderer:
         clear : bool
             Clear colour (to ``background``) and depth first.
         head_pose : (4, 4) float array, optional
-            Rigid model matrix of the head, mm (see :func:`runtime.camera.pose_matrix`).
+            Rigid model matrix of the head, mm (see :func:`runtime.pose.pose_matrix`).
 
         Notes
         -----
