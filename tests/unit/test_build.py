@@ -91,7 +91,7 @@ def test_cli_build_and_track(phantom_build, tmp_path):
 
 
 def test_track_writes_the_head_motion_the_phantom_made(phantom_build):
-    from runtime.camera import pose_matrix
+    from runtime.pose import pose_matrix
     from runtime.tracks import head_pose_centre
 
     _, _, held, _, result, root = phantom_build
@@ -127,7 +127,7 @@ def test_without_photos_the_build_records_no_texture_model(phantom_build):
 
 def test_phantom_builds_carry_the_mpeg4_layer_and_fap_streams_play(phantom_build):
     from conformation.phantom.fdp import MOUTH_FDP
-    from runtime.mpeg4 import FapStream, faps_to_track
+    from runtime.mpeg4.basis import FapStream, faps_to_track
 
     pk = phantom_build[4].package
     assert set(MOUTH_FDP) <= set(pk.fdp) and {"MNS", "MW", "ES", "ENS"} <= set(pk.fapu)

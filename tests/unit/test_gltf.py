@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from render.gltf import GltfError, accessor_array, glb_bytes, read_glb
-from runtime.model import vertex_normals
+from runtime.geometry.model import vertex_normals
 from runtime.package import PARAMETER_NAMES, ConformationPackage, Parameter
 from runtime.tracks import Track
 
@@ -79,8 +79,8 @@ def test_track_becomes_weight_animation(package):
 
 
 def _rotation(pitch, yaw, roll):
-    """The renderer's head rotation (runtime.camera.pose_matrix), degrees."""
-    from runtime.camera import pose_matrix
+    """The renderer's head rotation (runtime.pose.pose_matrix), degrees."""
+    from runtime.pose import pose_matrix
 
     return pose_matrix(pitch, yaw, roll)[:3, :3]
 

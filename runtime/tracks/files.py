@@ -1,54 +1,7 @@
-"""Parameter tracks: read, write, resample and clamp articulation (and head-pose) animation.
+"""Track files: CSV and JSON, read and written (the formats are described in :mod:`runtime.tracks`).
 
-A track is a sequence of samples ``(t_i, alpha_i)``: times in seconds, strictly increasing and
-non-negative, and one value per articulation parameter in the package's SD units
-(docs/ARCHITECTURE.md, "Conventions"), so one track plays on every package. Playback starts at t = 0; before the first
-sample and after the last one the nearest sample's value holds.
-
-Channels
---------
-A track's columns are articulation parameters and, optionally, the head-pose channels of
-:data:`runtime.parameters.HEAD_CHANNELS`: ``head_pitch``, ``head_yaw``, ``head_roll`` in degrees
-(positive: head down, turned toward the subject's left, tilted toward the subject's right, as
-MPEG-4's FAPs 48-50) and ``head_x``, ``head_y``, ``head_z`` in millimetres (the package's axes).
-They move the whole head rigidly; a track without them keeps the head still.
-
-Speakers differ in their parameters (a session without throat markers gives no ``larynx``).
-:func:`map_to_package` puts a track on a package: its parameters in the package's order, a
-parameter the track lacks at 0 (the speaker's mean), a standard one the speaker lacks left out
-with one :class:`runtime.parameters.ParameterWarning` line (``larynx: not a parameter of speaker
-'facecap-session'; ignored``), or refused with ``strict=True``. A name no speaker has (a typo)
-is always an error. :func:`read_any_track` reads any supported file and maps it.
-
-File formats
-------------
-CSV (``.csv``)
-    A header ``time,<channel names...>`` followed by one row per sample::
-
-        time,jaw_open,lip_open
-        0.00,0.0,0.0
-        0.04,0.5,0.8
-
-    ``time`` must be the first column. Parameters absent from the header are 0; a column that
-    no speaker has is an error. Blank lines and lines whose first field starts with ``#`` are
-    skipped. Fields are parsed with :func:`float` (surrounding spaces allowed).
-
-JSON (``.json``), one object in one of two variants::
-
-    {"fps": 25, "parameters": ["jaw_open", ...], "frames": [[0.0, ...], ...]}
-    {"times": [0.0, 0.04, ...], "parameters": ["jaw_open", ...], "frames": [[0.0, ...], ...]}
-
-    With ``fps``, frame ``i`` is at ``start + i / fps`` (``start`` optional, default 0).
-    With ``times``, ``times[i]`` is the time of ``frames[i]``. Exactly one of ``fps`` and
-    ``times`` must be present. Each frame lists one number per entry of ``parameters``.
-    Absent parameters are 0, unknown ones an error, as for CSV.
-
-Every problem in a file (NaN or infinity, a non-increasing or negative time, a row of the
-wrong length, a field that is not a number, an unknown or repeated column) raises
-:class:`TrackFormatError`, whose message names the file, the line (CSV) or JSON path, the
-column, what was expected and what was found.
-
-Only numpy and the standard library are used here (the runtime's layering rule).
+Every problem in a file raises :class:`TrackFormatError`, whose message names the file, the line
+(CSV) or JSON path, the column, what was expected and what was found.
 """
 
 from __future__ import annotations
@@ -57,62 +10,19 @@ import csv
 import io
 import json
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-from . import mpeg4, phonemes
-from .atomic import atomic_path
-from .camera import articulation_bounds, pose_matrix
-from .errors import InputError
-from .parameters import (
-    HEAD_CHANNELS,
-    HEAD_RANGES,
-    PARAMETER_NAMES,
-    ParameterWarning,
-    ignored_note,
-    known_names,
-    sort_names,
-)
-from .text import read_text
-from .timeline import (
-    RESAMPLE_METHODS,
-    ClampWarning,
-    Track,
-    clamp,
-    frame_times,
-    resample,
-)
+from runtime.atomic import atomic_path
+from runtime.errors import InputError
+from runtime.parameters import PARAMETER_NAMES, known_names
+from runtime.text import read_text
+from runtime.tracks.timeline import Track
 
-__all__ = [
-    "HEAD_CHANNELS",
-    "PHONEME_SUFFIXES",
-    "RESAMPLE_METHODS",
-    "TRACK_SUFFIXES",
-    "ClampWarning",
-    "Track",
-    "TrackFormatError",
-    "clamp",
-    "frame_times",
-    "head_pose_centre",
-    "head_pose_channels",
-    "head_pose_matrices",
-    "map_to_package",
-    "clamp_to_package",
-    "HEAD_RANGES",
-    "read_any_track",
-    "read_csv_track",
-    "read_json_track",
-    "read_track",
-    "resample",
-    "split_head_pose",
-    "write_track",
-]
+__all__ = ["TRACK_SUFFIXES", "TrackFormatError", "read_csv_track", "read_json_track", "read_track", "write_track"]
 
 TRACK_SUFFIXES = (".csv", ".json")
-PHONEME_SUFFIXES = (".txt", ".tsv", ".lab")
-FAP_SUFFIX = ".fap"
 
 
 class TrackFormatError(InputError):
@@ -375,214 +285,6 @@ def read_json_track(path, *, parameters=None):
     if index:
         values[:, index] = np.asarray(frames, dtype=np.float64)
     return Track(np.asarray(times, dtype=np.float64), values, columns)
-
-
-# --------------------------------------------------------------------------------------------
-# Tracks on packages
-
-
-def map_to_package(track, package, *, strict=False, where=""):
-    """Put a track on a package's parameters (the documented way to play any track anywhere).
-
-    Parameters
-    ----------
-    track : Track
-        Any channels: articulation parameters, head-pose channels.
-    package : ConformationPackage
-        Its ``parameter_names`` and ``speaker`` are used.
-    strict : bool
-        False (default): a standard parameter the speaker lacks is left out, with one
-        :class:`runtime.parameters.ParameterWarning` naming it. True: refused. A channel
-        that is 0 throughout is left out silently in both cases (it changes nothing).
-    where : str
-        Where the track comes from (its file), for error messages.
-
-    Returns
-    -------
-    Track
-        Columns ``package.parameter_names`` (0 where the track lacks one), then the track's
-        head-pose channels in :data:`HEAD_CHANNELS` order.
-
-    Raises
-    ------
-    runtime.parameters.ParameterError
-        A channel no speaker has, or (``strict``) one this speaker lacks.
-    """
-    names = tuple(package.parameter_names)
-    # A channel that is 0 throughout holds the mean wherever it goes: leaving it out loses
-    # nothing, so it is neither reported nor refused (read_track fills absent standard
-    # parameters with such columns).
-    moving = [n for n in track.parameters if n in names or np.any(track.column(n) != 0)]
-    used, ignored = sort_names(moving, names, speaker=package.speaker, strict=strict, where=str(where))
-    sort_names(track.parameters, names)  # a name no speaker has is an error even when it is 0
-    if ignored:
-        warnings.warn(ignored_note(ignored, package.speaker), ParameterWarning, stacklevel=2)
-    head = tuple(h for h in HEAD_CHANNELS if h in used)
-    columns = names + head
-    values = np.zeros((track.n_samples, len(columns)))
-    for k, name in enumerate(columns):
-        if name in track.parameters:
-            values[:, k] = track.column(name)
-    return Track(track.times, values, columns)
-
-
-def clamp_to_package(track, package, *, warn=True):
-    """A track's values within the package's parameter ranges (and head channels within
-    :data:`HEAD_RANGES`), with one :class:`ClampWarning` counting what moved.
-
-    Parameters
-    ----------
-    track : Track, with channels the package has or head-pose channels (as from
-        :func:`map_to_package`)
-    package : ConformationPackage
-    warn : bool
-
-    Returns
-    -------
-    Track, and the number of values clamped
-    """
-    ranges = {p.name: (p.min, p.max) for p in package.parameters}
-    ranges.update(HEAD_RANGES)
-    lo = [ranges[name][0] for name in track.parameters]
-    hi = [ranges[name][1] for name in track.parameters]
-    return clamp(track, lo, hi, warn=warn)
-
-
-def split_head_pose(track):
-    """Separate the head-pose channels from the articulation parameters.
-
-    Parameters
-    ----------
-    track : Track
-
-    Returns
-    -------
-    articulation : Track
-        The columns that are not head-pose channels, in their order.
-    pose : (N, 6) float64 array or None
-        ``head_pitch, head_yaw, head_roll`` (degrees) and ``head_x, head_y, head_z`` (mm) per
-        sample, 0 for the channels the track lacks; None when it has none of them.
-    """
-    keep = [k for k, name in enumerate(track.parameters) if name not in HEAD_CHANNELS]
-    articulation = Track(track.times, track.values[:, keep], tuple(track.parameters[k] for k in keep))
-    if len(keep) == len(track.parameters):
-        return articulation, None
-    pose = np.zeros((track.n_samples, len(HEAD_CHANNELS)))
-    for j, name in enumerate(HEAD_CHANNELS):
-        if name in track.parameters:
-            pose[:, j] = track.column(name)
-    return articulation, pose
-
-
-def head_pose_centre(package):
-    """The point the head pose turns about: the centre of the package's articulation bounds.
-
-    The renderer poses the head about it (``Renderer.pose_centre``) and glTF export places its
-    head node there, so head-pose channels mean the same motion wherever they play.
-
-    Returns
-    -------
-    (3,) float64, mm
-    """
-    lo, hi = articulation_bounds(package.mean, package.basis)
-    return 0.5 * (np.asarray(lo, dtype=np.float64) + np.asarray(hi, dtype=np.float64))
-
-
-def head_pose_matrices(pose, centre):
-    """The renderer's head poses of head-pose channel values.
-
-    Parameters
-    ----------
-    pose : (N, 6) float array
-        :data:`HEAD_CHANNELS` per sample (:func:`split_head_pose`).
-    centre : (3,) float array, mm
-        :func:`head_pose_centre`.
-
-    Returns
-    -------
-    (N, 4, 4) float64
-        :func:`runtime.camera.pose_matrix` of each row.
-    """
-    return np.stack([pose_matrix(*row, centre=centre) for row in np.asarray(pose, dtype=np.float64)])
-
-
-def head_pose_channels(rotations, translations, centre):
-    """Head-pose channel values of rigid motions ``p -> R p + t`` of the package.
-
-    The inverse of the head pose: with ``R = Rz(roll) Ry(yaw) Rx(pitch)`` turning about
-    ``centre`` and then moving by ``(head_x, head_y, head_z)``, ``R p + t = R (p - c) + c + d``
-    gives ``d = t + R c - c``.
-
-    Parameters
-    ----------
-    rotations : (N, 3, 3) float array
-        Proper rotations.
-    translations : (N, 3) float array, mm
-    centre : (3,) float array, mm
-        :func:`head_pose_centre` of the package the channels will play on.
-
-    Returns
-    -------
-    (N, 6) float64
-        ``head_pitch, head_yaw, head_roll`` (degrees, yaw in [-90, 90]) and ``head_x, head_y,
-        head_z`` (mm), the columns of :data:`HEAD_CHANNELS`.
-    """
-    r = np.asarray(rotations, dtype=np.float64)
-    t = np.asarray(translations, dtype=np.float64)
-    c = np.asarray(centre, dtype=np.float64)
-    # R = Rz Ry Rx: R[2, 0] = -sin(yaw), R[2, 1:] = cos(yaw) (sin, cos)(pitch),
-    # R[:2, 0] = cos(yaw) (cos, sin)(roll).
-    yaw = np.arcsin(np.clip(-r[:, 2, 0], -1.0, 1.0))
-    pitch = np.arctan2(r[:, 2, 1], r[:, 2, 2])
-    roll = np.arctan2(r[:, 1, 0], r[:, 0, 0])
-    offset = t + r @ c - c
-    return np.concatenate([np.degrees(np.stack([pitch, yaw, roll], axis=1)), offset], axis=1)
-
-
-def read_any_track(path, *, package=None, fps=25.0, strict=False, max_frames=None):
-    """A track from any supported file: CSV/JSON track, MPEG-4 ``.fap`` stream, phoneme timings.
-
-    Parameters
-    ----------
-    path : str or Path
-        ``.csv``, ``.json``, ``.fap``, or a phoneme timing file (``.txt``, ``.tsv``, ``.lab``).
-    package : ConformationPackage, optional
-        Required for ``.fap`` (FAPs are feature-point displacements of a face: the package needs
-        FDP points and FAPUs). With a package the result is on its parameters
-        (:func:`map_to_package`), and a phoneme track uses its viseme frames.
-    fps : float
-        Frame rate of a phoneme track.
-    max_frames : int, optional
-        Refuse phoneme timings that would make more frames (default
-        :data:`runtime.limits.MAX_FRAMES`).
-    strict : bool
-        Refuse track channels the package lacks instead of leaving them out with a warning.
-
-    Returns
-    -------
-    Track
-
-    Raises
-    ------
-    TrackFormatError
-        An unsupported extension, a ``.fap`` without a package, or malformed content (the
-        format's own error: ``FapFormatError``, ``PhonemeFormatError``).
-    """
-    suffix = Path(path).suffix.lower()
-    names = None if package is None else package.parameter_names
-    if suffix in TRACK_SUFFIXES:
-        track = read_track(path, parameters=names)
-    elif suffix == FAP_SUFFIX:
-        if package is None:
-            raise TrackFormatError(path, "a .fap stream becomes a track through a package (FAPs are "
-                                   "displacements of its feature points): give a package")
-        track = mpeg4.faps_to_track(mpeg4.read_fap(path), package)
-    elif suffix in PHONEME_SUFFIXES:
-        track = phonemes.phoneme_track(path, fps=fps, package=package, max_frames=max_frames)
-    else:
-        raise TrackFormatError(path, f"unsupported input {suffix!r}: expected .csv, .json, .fap or a phoneme "
-                               f"file ({', '.join(PHONEME_SUFFIXES)})")
-    return track if package is None else map_to_package(track, package, strict=strict, where=path)
 
 
 # --------------------------------------------------------------------------------------------
