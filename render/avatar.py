@@ -423,7 +423,7 @@ def export_avatar(package, track, avatar_path, path, *, where="package"):
     -------
     list of str, the meshes animated
     """
-    from render.gltf import pose_quaternions
+    from runtime.pose import pose_quaternions
     from runtime.rigs.capture import track_to_capture
 
     avatar = read_avatar(avatar_path)
@@ -447,7 +447,7 @@ def export_avatar(package, track, avatar_path, path, *, where="package"):
 def speaker_with_shapes(package, data):
     """The package's own GLB (``data``, from :func:`render.gltf.glb_bytes`) with the calibration's
     shapes as more morph targets on its face, named in Apple's ARKit spelling where they are ARKit's."""
-    from runtime.model import vertex_normals
+    from runtime.geometry.model import vertex_normals
     from runtime.rigs.names import arkit_name
 
     calibration = package.calibration

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.camera import pose_matrix
+from runtime.pose import pose_matrix
 from runtime.rigs.livelink import LiveLinkCapture
 from runtime.rigs.names import ARKIT, livelink_name
 from runtime.rigs.output import BlendShapes, CalibrationMissing, arkit_columns
 from runtime.rigs.solve import alpha_from_weights
-from runtime.timeline import Track
+from runtime.tracks.timeline import Track
 
 __all__ = ["capture_to_track", "head_angles", "read_capture_track", "rig_rotation", "track_to_capture", "write_weights"]
 

@@ -14,7 +14,7 @@ import pytest
 
 from runtime.package import Calibration
 from runtime.rigs.solve import weights_from_alpha
-from runtime.timeline import Track
+from runtime.tracks.timeline import Track
 
 from .test_gltf_browser import EXAMPLE, _chromium, _node_modules
 from ..unit.test_avatar import small_rig

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from runtime.camera import pose_matrix
+from runtime.pose import pose_matrix
 from runtime.package import Calibration
 from runtime.rigs.capture import capture_to_track, head_angles, read_capture_track, track_to_capture, write_weights
 from runtime.rigs.livelink import LiveLinkCapture, write_livelink_csv
 from runtime.rigs.names import ARKIT
 from runtime.rigs.output import CalibrationMissing
-from runtime.timeline import Track
+from runtime.tracks.timeline import Track
 
 from .test_package import make_package
 
