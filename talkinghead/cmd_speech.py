@@ -45,6 +45,21 @@ def _check_suffix(path, allowed, what):
         raise SpeechCommandError(f"{path}: the folder {path.parent} is not writable")
 
 
+def _check_arkit(args):
+    """--arkit: a .csv, and a package calibrated against an ARKit rig (checked before any work)."""
+    if args.arkit is None:
+        return
+    _check_suffix(args.arkit, (".csv",), "a Live Link Face CSV")
+    from runtime.package import read_manifest
+
+    calibration = read_manifest(args.package).get("calibration") if args.package is not None else None
+    if calibration is None or calibration.get("scheme") != "arkit":
+        found = "the phantom (no --package)" if args.package is None else \
+            ("no calibration" if calibration is None else f"a {calibration.get('scheme')} calibration")
+        raise SpeechCommandError(f"--arkit {args.arkit}: expected --package with a calibration against an ARKit rig "
+                                 f"(talkinghead calibrate), found {found}")
+
+
 def _package(path, *, quiet):
     """The package to speak with (the phantom without --package) and its copy with mouth FDPs."""
     from runtime.package import load_package
@@ -116,6 +131,11 @@ def _write_outputs(args, phones, track, package, *, audio, duration, where, stag
     if getattr(args, "track", None) is not None:
         stage(args.track, lambda tmp: write_track(track, tmp))
         written.append(f"{args.track}: {track.n_samples} samples")
+    if getattr(args, "arkit", None) is not None:
+        from runtime.rigs.capture import write_weights
+
+        stage(args.arkit, lambda tmp: write_weights(track, package, tmp, "arkit", where=str(args.package)))
+        written.append(f"{args.arkit}: {track.n_samples} frames of ARKit weights (Live Link Face CSV)")
     if args.timings is not None:
         stage(args.timings, lambda tmp: write_phonemes(phones, tmp))
         silences = sum(1 for p in phones if p.phone == "sil")
@@ -143,6 +163,9 @@ def _add_common(parser, *, outputs):
     parser.add_argument("-o", "--output", type=Path, required=True, help=outputs)
     parser.add_argument("--timings", type=Path, metavar="OUT.tsv",
                         help="also write the phone timings: 'start end phoneme' per line (seconds, ARPAbet, sil)")
+    parser.add_argument("--arkit", type=Path, metavar="OUT.csv",
+                        help="also write the track as ARKit weights, Live Link Face's CSV (a package calibrated\n"
+                        "against an ARKit rig: talkinghead calibrate)")
     parser.add_argument("--fps", type=options.frame_rate, default=25.0, help="frames per second of the track/video")
     options.add_max_frames(parser)
     options.add_view_options(parser)
@@ -168,7 +191,7 @@ def register_say(subparsers, formatter):
     parser.add_argument("--track", type=Path, metavar="OUT.csv", help="also write the track (.csv or .json)")
     parser.add_argument("--speech", type=Path, metavar="OUT.wav", help="also write the synthesised speech (.wav)")
     _add_common(parser, outputs="output video (.mp4)")
-    parser.set_defaults(run=run_say, side_outputs=("timings", "track", "speech"))
+    parser.set_defaults(run=run_say, side_outputs=("timings", "track", "speech", "arkit"))
 
 
 def run_say(args):
@@ -179,6 +202,7 @@ def run_say(args):
     _check_suffix(args.track, TRACK_SUFFIXES, "a track")
     _check_suffix(args.timings, TIMINGS_SUFFIXES, "a timings file")
     _check_suffix(args.speech, (".wav",), "a WAV file")
+    _check_arkit(args)
     started = time.perf_counter()
     bar, update = _bar(args.quiet, len(args.text), "speaking", "char")
     with bar:
@@ -222,7 +246,7 @@ def register_lipsync(subparsers, formatter):
     source.add_argument("--text", help="the transcript")
     source.add_argument("--transcript", type=Path, metavar="FILE", help="the transcript, from a UTF-8 text file")
     _add_common(parser, outputs="track (.csv, .json), FAP stream (.fap) or video (.mp4)")
-    parser.set_defaults(run=run_lipsync, side_outputs=("timings",))
+    parser.set_defaults(run=run_lipsync, side_outputs=("timings", "arkit"))
 
 
 def _transcript(args):
@@ -241,6 +265,7 @@ def run_lipsync(args):
 
     _check_suffix(args.output, VIDEO_SUFFIXES + TRACK_SUFFIXES + (".fap",), "a track, .fap or video")
     _check_suffix(args.timings, TIMINGS_SUFFIXES, "a timings file")
+    _check_arkit(args)
     text = _transcript(args)
     started = time.perf_counter()
     audio = read_audio(args.speech)

@@ -13,6 +13,7 @@ module             commands
 ``cmd_render``     ``render``
 ``cmd_package``    ``info``, ``phantom``
 ``cmd_build``      ``build``, ``track``
+``cmd_calibrate``  ``calibrate``
 ``cmd_mpeg4``      ``convert``, ``export``
 ``cmd_match``      ``match``
 ``cmd_shapes``     ``ct``, ``shapes``
@@ -53,6 +54,7 @@ REGISTRY = (
     _lazy("cmd_serve", "register_serve"), _lazy("cmd_render", "register_render"),
     _lazy("cmd_package", "register_info"), _lazy("cmd_package", "register_phantom"),
     _lazy("cmd_build", "register_build"), _lazy("cmd_build", "register_track"),
+    _lazy("cmd_calibrate", "register_calibrate"),
     _lazy("cmd_mpeg4", "register_convert"), _lazy("cmd_mpeg4", "register_export"),
     _lazy("cmd_match", "register_match"),
     _lazy("cmd_shapes", "register_ct"), _lazy("cmd_shapes", "register_shapes"), _lazy("cmd_diff", "register_diff"),

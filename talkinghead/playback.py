@@ -261,6 +261,8 @@ def describe(package, path=None):
     if package.organs:
         lines.append(f"  organs      {len(package.organs)}")
         lines += [f"    {_organ_summary(o)}" for o in package.organs]
+    if package.calibration is not None:
+        lines += _calibration_lines(package.calibration)
     for label, entries in (("landmarks", package.landmarks), ("fdp points", package.fdp), ("fleshpoints", package.fleshpoints)):
         if entries:
             names = ", ".join(list(entries)[:6]) + (", ..." if len(entries) > 6 else "")
@@ -273,6 +275,14 @@ def describe(package, path=None):
             text = value if isinstance(value, str) else repr(value)
             lines.append(f"    {key}: {text if len(text) <= 100 else text[:97] + '...'}")
     return "\n".join(lines)
+
+
+def _calibration_lines(c):
+    """``info``'s lines about a package's calibration against a rig (``talkinghead calibrate``)."""
+    rig = ", ".join(f"{k} {v}" for k, v in c.rig.items()) or "unrecorded"
+    names = ", ".join(c.names[:6]) + (" ..." if len(c.names) > 6 else "")
+    return [f"  calibration {c.scheme}, {len(c.names)} shapes ({names}); {c.method} fit, residual {c.residual_mm:.2f} mm",
+            f"    rig       {rig}"]
 
 
 def _organ_summary(organ):

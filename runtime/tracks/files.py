@@ -168,7 +168,9 @@ def read_csv_track(path, *, parameters=None):
             if header[0] != "time":
                 raise TrackFormatError(
                     path,
-                    f"expected the header's first column to be 'time', found {header[0]!r}",
+                    "expected a header whose first column is 'time' (a track: time,<parameter names...>) or "
+                    "'Timecode,BlendShapeCount,EyeBlinkLeft,...' (a Live Link Face take), found "
+                    f"{','.join(header)[:60]!r}",
                     line=line,
                     column=header[0],
                 )

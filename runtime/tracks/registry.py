@@ -1,6 +1,7 @@
 """Any track file by its suffix: the one registry of the formats a track is read from.
 
-CSV and JSON tracks (:mod:`runtime.tracks.files`), MPEG-4 ``.fap`` streams
+CSV and JSON tracks (:mod:`runtime.tracks.files`; a ``.csv`` whose header is Live Link Face's
+is a take, read through the package's calibration by :mod:`runtime.rigs.capture`), MPEG-4 ``.fap`` streams
 (:mod:`runtime.mpeg4.fap_files`, through the package's FAP basis) and phoneme timings
 (:mod:`runtime.lipsync.phonemes`). A new format is one reader in :data:`FORMATS`.
 """
@@ -22,7 +23,23 @@ FAP_SUFFIX = ".fap"
 
 
 def _track_file(path, package, fps, max_frames):
+    if Path(path).suffix.lower() == ".csv" and _is_live_link(path):
+        from runtime.rigs.capture import read_capture_track
+
+        return read_capture_track(path, package)
     return read_track(path, parameters=None if package is None else package.parameter_names)
+
+
+def _is_live_link(path):
+    """Whether a CSV's first field is Live Link Face's ``Timecode`` (a take, not a track)."""
+    try:
+        with open(path, encoding="utf-8-sig", errors="replace") as f:
+            for line in f:
+                if line.strip() and not line.lstrip().startswith("#"):
+                    return line.split(",", 1)[0].strip() == "Timecode"
+    except OSError:
+        return False          # read_track reports the file's own problem
+    return False
 
 
 def _fap_stream(path, package, fps, max_frames):
@@ -47,7 +64,9 @@ def read_any_track(path, *, package=None, fps=25.0, strict=False, max_frames=Non
     Parameters
     ----------
     path : str or Path
-        ``.csv``, ``.json``, ``.fap``, or a phoneme timing file (``.txt``, ``.tsv``, ``.lab``).
+        ``.csv``, ``.json``, ``.fap``, or a phoneme timing file (``.txt``, ``.tsv``, ``.lab``); a
+        ``.csv`` with Live Link Face's header is a take (the package must be calibrated against an
+        ARKit rig: its weights give alpha, its head angles the head pose).
     package : ConformationPackage, optional
         Required for ``.fap`` (FAPs are feature-point displacements of a face: the package needs
         FDP points and FAPUs). With a package the result is on its parameters

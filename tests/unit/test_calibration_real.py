@@ -3,6 +3,7 @@ alone (issue 25's figures): ARKit weights out, cross-validated; the recorded wei
 capture; one-line errors for a rig's bad landmarks."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -100,3 +101,41 @@ def test_landmarks_on_missing_vertices_are_one_line(tmp_path):
     with pytest.raises(CalibrationInputError, match=r"landmarks\.json: landmarks\.nasion: expected a vertex index of "
                                                     r"the rig's mesh in \[0, 2694\), found 99999$"):
         load_rig_landmarks(path, 2694)
+
+
+def test_the_commands_as_the_readme_runs_them(calibrated, inputs, tmp_path, capsys):
+    """calibrate from the rig's landmarks, info, convert --to arkit scored by the shared tool (in sample),
+    the recorded take read as a track; one line for landmarks on missing vertices."""
+    from conformation.speaker.tracking import track_mocap
+    from runtime.package import save_package
+    from runtime.tracks import write_track
+    from talkinghead.cli import main
+
+    package, _ = calibrated
+    plain = tmp_path / "facecap.cpkg"
+    save_package(type(package)(**{**package.__dict__, "calibration": None}), plain)
+    out = tmp_path / "facecap-arkit.cpkg"
+    assert main(["calibrate", str(plain), "--avatar", str(RIG / "facecap-rig.glb"), "--landmarks",
+                 str(RIG / "landmarks.json"), "-o", str(out)]) == 0
+    assert main(["info", str(out)]) == 0
+    assert "calibration arkit, 52 shapes (browInnerUp" in capsys.readouterr().out
+    track, _ = track_mocap(package, inputs[2], warn=False)
+    performance = tmp_path / "performance.csv"
+    write_track(track, performance)
+    arkit = tmp_path / "arkit.csv"
+    assert main(["convert", str(performance), str(arkit), "--package", str(out), "--to", "arkit"]) == 0
+    run = subprocess.run([sys.executable, str(TOOL), str(RIG / "facecap-rig.glb"), str(arkit), str(RIG / "weights.csv")],
+                         capture_output=True, text=True, timeout=300)
+    head, mouth = (float(v) for v in re.search(r"rig head ([\d.]+) mm, mouth region ([\d.]+) mm", run.stdout).groups())
+    assert run.returncode == 0 and head <= 0.7 and mouth <= 1.0, run.stdout
+    alpha = tmp_path / "alpha.csv"
+    assert main(["convert", str(RIG / "weights.csv"), str(alpha), "--package", str(out)]) == 0
+    marks = json.loads((RIG / "landmarks.json").read_text())
+    marks["landmarks"]["pogonion"] = 5000
+    bad = tmp_path / "landmarks.json"
+    bad.write_text(json.dumps(marks))
+    capsys.readouterr()
+    assert main(["calibrate", str(plain), "--avatar", str(RIG / "facecap-rig.glb"), "--landmarks", str(bad),
+                 "-o", str(tmp_path / "x.cpkg")]) == 2
+    err = capsys.readouterr().err
+    assert "landmarks.json: landmarks.pogonion: expected a vertex index of the rig's mesh in [0, 2694), found 5000" in err
