@@ -18,7 +18,7 @@ import numpy as np
 __all__ = ["alpha_from_weights", "bounded_least_squares", "weights_from_alpha"]
 
 
-def bounded_least_squares(normal, rhs, *, lower=0.0, upper=1.0, max_iterations=None):
+def bounded_least_squares(normal, rhs, *, lower=0.0, upper=1.0, max_iterations=None, start=None):
     """The minimiser of ``1/2 w' G w - w' b`` over ``lower <= w <= upper`` (G symmetric positive definite).
 
     A primal active-set method (Lawson and Hanson's NNLS, with an upper bound as well): start
@@ -31,6 +31,11 @@ def bounded_least_squares(normal, rhs, *, lower=0.0, upper=1.0, max_iterations=N
     normal : (K, K) float array
     rhs : (K,) float array
     lower, upper : float or (K,) arrays
+    start : (K,) float array, optional
+        A guess (the previous frame's answer): its variables strictly inside the box are freed
+        first, the others held at the bound they sit on. When that subspace's optimum is inside
+        the box the method starts from it (a few steps instead of one per free variable),
+        otherwise from the lower bound; the answer is the same.
 
     Returns
     -------
@@ -43,6 +48,16 @@ def bounded_least_squares(normal, rhs, *, lower=0.0, upper=1.0, max_iterations=N
     hi = np.broadcast_to(np.asarray(upper, dtype=np.float64), (k,))
     w = lo.copy()
     free = np.zeros(k, dtype=bool)
+    if start is not None:
+        guess = np.asarray(start, dtype=np.float64)
+        inside = (guess > lo) & (guess < hi)
+        held = np.where(guess >= hi, hi, lo)
+        f = np.flatnonzero(inside)
+        if len(f):
+            z = np.linalg.solve(g_mat[np.ix_(f, f)], b[f] - g_mat[np.ix_(f, ~inside)] @ held[~inside])
+            if ((z > lo[f]) & (z < hi[f])).all():
+                w, free = held.copy(), inside.copy()
+                w[f] = z
     scale = max(float(np.abs(np.diag(g_mat)).max()), 1e-300)
     tol = 1e-12 * scale * max(1.0, float(np.abs(hi - lo).max()))
     limit = max_iterations or 6 * k + 20
@@ -77,13 +92,14 @@ def bounded_least_squares(normal, rhs, *, lower=0.0, upper=1.0, max_iterations=N
     return np.clip(w, lo, hi)
 
 
-def weights_from_alpha(calibration, alpha):
+def weights_from_alpha(calibration, alpha, *, start=None):
     """Rig weights in [0, 1] of frames of alpha.
 
     Parameters
     ----------
     calibration : runtime.package.Calibration
     alpha : (P,) or (N, P) float array, SD units, the package's parameter order
+    start : (K,) float array, optional, the frame before's weights (a warm start; same answer)
 
     Returns
     -------
@@ -93,7 +109,11 @@ def weights_from_alpha(calibration, alpha):
     frames = np.atleast_2d(a)
     rhs = np.asarray(calibration.rhs, dtype=np.float64)
     b = rhs[:, 0][None] + frames @ rhs[:, 1:].T
-    out = np.stack([bounded_least_squares(calibration.normal, row) for row in b]) if len(b) else np.zeros((0, len(rhs)))
+    out = np.zeros((len(b), len(rhs)))
+    previous = start
+    for i, row in enumerate(b):
+        # Frames follow each other: the previous answer's free set is nearly always this one's.
+        out[i] = previous = bounded_least_squares(calibration.normal, row, start=previous)
     return out[0] if a.ndim == 1 else out
 
 

@@ -179,3 +179,16 @@ def test_bounded_least_squares_inside_the_box_is_plain_least_squares():
     w = np.array([0.3, 0.6])
     np.testing.assert_allclose(bounded_least_squares(g, g @ w), w, atol=1e-12)
     np.testing.assert_allclose(bounded_least_squares(g, g @ np.array([2.0, -1.0])), [1.0, 0.0], atol=1e-12)
+
+
+def test_a_warm_start_gives_the_same_answer():
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(60, 12))
+    g = d.T @ d
+    for _ in range(30):
+        y1, y2 = rng.normal(size=60), rng.normal(size=60)
+        first = bounded_least_squares(g, d.T @ y1)
+        np.testing.assert_allclose(bounded_least_squares(g, d.T @ (y1 + 0.1 * y2), start=first),
+                                   bounded_least_squares(g, d.T @ (y1 + 0.1 * y2)), atol=1e-9)
+        np.testing.assert_allclose(bounded_least_squares(g, d.T @ y2, start=first), bounded_least_squares(g, d.T @ y2),
+                                   atol=1e-9)
