@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conformation.calibration.placement import place_rig
+from conformation.calibration.placement import CalibrationInputError, place_rig
 from conformation.registration import locate, place, vertex_locations
 from runtime.package import Calibration
 from runtime.rigs.names import scheme_of
@@ -33,6 +33,8 @@ __all__ = ["correspondence_weights", "geometric_calibration", "shapes_on_speaker
 # A tiny ridge keeps the normal matrix positive definite when two shapes move the same vertices
 # the same way (left/right pairs on a symmetric face are not, but a rig may have duplicates).
 RIDGE = 1e-6
+# Fewer fleshpoints on the rig than this cannot fix 52 weights: the rig is not where the face is.
+MIN_POINTS = 10
 
 
 def correspondence_weights(distances, near_mm, far_mm):
@@ -93,10 +95,10 @@ def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=2.0
     d = np.asarray(rig.deltas, dtype=np.float64)
     k = len(d)
     placement = place_rig(v, rig.faces, landmarks, package, where=where)
-    faces = np.asarray(package.faces)
-    mean = np.asarray(package.mean, dtype=np.float64)
-    flat_d = d.reshape(k, -1)
-    labels, flesh_mean, flesh_basis = fleshpoint_model(package, source)
+    if package.markers is None and not package.fleshpoints:
+        raise CalibrationInputError(f"{where}: package: expected a speaker with fleshpoints (a built package), "
+                                    f"found none on '{package.speaker}'")
+    _, flesh_mean, flesh_basis = fleshpoint_model(package, source)
     offset = placement.to_rig(flesh_mean)                               # (N, 3) in the rig's frame
     basis = placement.to_rig(flesh_basis, displacement=True)           # (P, N, 3)
     rig_faces = np.asarray(rig.faces)
@@ -129,6 +131,9 @@ def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=2.0
             break
         previous = key
     used = omega > 0
+    if used.sum() < MIN_POINTS:
+        raise CalibrationInputError(f"{where}: landmarks: expected the rig placed on the speaker's face (at least "
+                                    f"{MIN_POINTS} fleshpoints within {far_mm} mm of a rig vertex), found {int(used.sum())}")
     bw = (basis * omega[None, :, None]).reshape(len(basis), -1)
     gram = bw @ basis.reshape(len(basis), -1).T
     gram += RIDGE * np.trace(gram) / max(len(basis), 1) * np.eye(len(basis))
@@ -148,5 +153,6 @@ def geometric_calibration(package, rig, landmarks, *, rig_info=None, near_mm=2.0
                        "scale": placement.scale, "rotation": placement.rotation.tolist(),
                        "translation_mm": placement.translation.tolist(),
                        "points_fitted": int(used.sum()), "near_mm": near_mm, "far_mm": far_mm,
-                       "registration": "landmark similarity + closest points"}
+                       "registration": "conformation.registration.register (landmark similarity), refined on the "
+                                       "speaker's still fleshpoints"}
     return calibration
