@@ -345,7 +345,7 @@ def viseme_table(package=None):
     return table
 
 
-def segments_track(segments, *, fps=25.0, package=None, names=PARAMETER_NAMES, max_frames=None):
+def segments_track(segments, *, fps=25.0, package=None, names=PARAMETER_NAMES, max_frames=None, progress=None):
     """An alpha track from viseme segments: Cohen & Massaro coarticulation, then contacts.
 
     Parameters
@@ -359,20 +359,27 @@ def segments_track(segments, *, fps=25.0, package=None, names=PARAMETER_NAMES, m
         on its geometry (:mod:`runtime.contacts`).
     names : sequence of str
         The track's parameters.
+    max_frames : int, optional
+        Refuse a track of more samples (:func:`runtime.timeline.frame_times`).
+    progress : callable, optional
+        ``progress(done, total)`` in frames as the coarticulation goes (a CLI's progress bar;
+        runtime draws none itself).
 
     Returns
     -------
     Track
-        Samples at ``k / fps`` from 0 to the end of the last segment.
+        Samples at ``k / fps`` from 0 to the end of the last segment. Time and memory are linear
+        in the number of samples (:func:`runtime.sentence.coarticulate` evaluates a window of
+        segments per block of frames).
     """
     t = frame_times(segments[-1].end, fps, max_frames=max_frames)
-    values = coarticulate(segments, t, names=names, visemes=viseme_table(package))
+    values = coarticulate(segments, t, names=names, visemes=viseme_table(package), progress=progress)
     if package is not None and has_contacts(package):
         values = apply_contacts(values, t, segments, package, names=names)
     return Track(t, values, tuple(names))
 
 
-def phoneme_track(path, *, fps=25.0, package=None, max_frames=None):
+def phoneme_track(path, *, fps=25.0, package=None, max_frames=None, progress=None):
     """Read a phoneme timing file and return its lip-sync alpha track.
 
     Parameters
@@ -381,10 +388,14 @@ def phoneme_track(path, *, fps=25.0, package=None, max_frames=None):
     fps : float
     package : ConformationPackage, optional
         Its parameter names are the track's and its viseme frames override the defaults.
+    max_frames : int, optional
+    progress : callable, optional
+        As for :func:`segments_track`.
 
     Returns
     -------
     Track
     """
     names = PARAMETER_NAMES if package is None else package.parameter_names
-    return segments_track(read_phonemes(path), fps=fps, package=package, names=names, max_frames=max_frames)
+    return segments_track(read_phonemes(path), fps=fps, package=package, names=names, max_frames=max_frames,
+                          progress=progress)

@@ -166,6 +166,12 @@ SENTENCES = {
 # targets more crisply but moves up to ~1 SD per frame; slower blurs the closures.
 _THETA = 25.0
 
+# A segment is left out of a frame's window when its weight is below this share of the frame's
+# largest: the values then equal the full sum to ~1e-12 SD per segment left out.
+_TOLERANCE = 1e-12
+_BLOCK_FRAMES = 256  # frames evaluated together: a block costs frames x window x parameters
+_BLOCK_VALUES = 4_000_000  # largest frames x segments x parameters of one block (32 MB of float64)
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -232,11 +238,18 @@ def _targets_and_dominance(segments, names, visemes=None, theta=_THETA):
     return targets, dominance, rates
 
 
-def coarticulate(segments, times, *, names=PARAMETER_NAMES, visemes=None, theta=_THETA):
+def coarticulate(segments, times, *, names=PARAMETER_NAMES, visemes=None, theta=_THETA,
+                 tolerance=_TOLERANCE, progress=None):
     """Parameter values at ``times`` from timed viseme segments (Cohen & Massaro 1993).
 
     ``alpha_k(t) = sum_s D[s, k](t) T[s, k] / sum_s D[s, k](t)`` with
     ``D[s, k](t) = a[s, k] exp(-theta[s, k] d_s(t))`` (module docstring).
+
+    Time and memory are linear in the utterance: frames are evaluated in blocks, each against
+    the window of segments that can pull on it. A segment left out of a frame's window weighs
+    less than ``tolerance`` times the frame's largest weight (the dominance decays
+    exponentially with distance), so the result equals the sum over every segment to about
+    ``tolerance`` times the spread of the targets per segment left out.
 
     Parameters
     ----------
@@ -251,6 +264,11 @@ def coarticulate(segments, times, *, names=PARAMETER_NAMES, visemes=None, theta=
         "theta": {"default": rate, name: rate}}`` (``theta`` optional); default :data:`VISEMES`.
     theta : float
         Decay rate of dominance outside a segment, 1/s, where a viseme gives none.
+    tolerance : float
+        Largest weight, relative to a frame's largest, of a segment left out of its window.
+        0 evaluates every segment at every frame.
+    progress : callable, optional
+        ``progress(done, total)`` with frames done so far and ``N``, after each block.
 
     Returns
     -------
@@ -260,19 +278,71 @@ def coarticulate(segments, times, *, names=PARAMETER_NAMES, visemes=None, theta=
         raise ValueError("coarticulation needs at least one segment")
     names = tuple(names)
     targets, dominance, rates = _targets_and_dominance(segments, names, visemes, theta)
-    t = np.asarray(times, dtype=np.float64)
-    start = np.array([s.start for s in segments])
-    end = np.array([s.end for s in segments])
-    # d[i, s]: distance from frame time i to segment s's interval, 0 inside it.
-    d = np.maximum(0.0, np.maximum(start[None, :] - t[:, None], t[:, None] - end[None, :]))
-    # log D[i, s, k] = log a[s, k] - theta[s, k] d[i, s]. Subtracting each frame's largest
-    # log-weight rescales numerator and denominator alike (the ratio is unchanged) and keeps
-    # exp() from underflowing to 0/0 far from all segments.
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    start = np.array([s.start for s in segments], dtype=np.float64)
+    end = np.array([s.end for s in segments], dtype=np.float64)
+    # Segments in order of start; a running maximum of their ends is monotone, so the window of
+    # a block of frames is two binary searches even where segments overlap.
+    order = np.argsort(start, kind="stable")
+    start, end, targets, rates = start[order], end[order], targets[order], rates[order]
     with np.errstate(divide="ignore"):  # a dominance of 0 is a weight of 0
-        log_a = np.log(dominance)
-    log_d = log_a[None, :, :] - rates[None, :, :] * d[:, :, None]
-    D = np.exp(log_d - log_d.max(axis=1, keepdims=True))
-    return np.einsum("isk,sk->ik", D, targets) / D.sum(axis=1)
+        log_a = np.log(dominance[order])
+    reach_end = np.maximum.accumulate(end)
+    margin = _window_margin(log_a, rates, tolerance)
+    out = np.empty((t.size, len(names)))
+    # Frames in time order so a block's frames are close together (times need not be sorted).
+    frame_order = np.argsort(t, kind="stable")
+    done = 0
+    for lo in range(0, t.size, _BLOCK_FRAMES):
+        rows = frame_order[lo:lo + _BLOCK_FRAMES]
+        out[rows] = _coarticulate_block(t[rows], start, end, reach_end, log_a, rates, targets, margin,
+                                        tolerance)
+        done += rows.size
+        if progress is not None:
+            progress(done, t.size)
+    return out
+
+
+def _window_margin(log_a, rates, tolerance):
+    """Seconds beyond a block within which a segment can weigh ``tolerance`` of the block's largest."""
+    positive = np.isfinite(log_a)
+    if tolerance <= 0 or not positive.any() or rates.min() <= 0:
+        return np.inf
+    # The strongest segment anywhere against the weakest segment at distance 0: beyond this
+    # distance the former weighs less than tolerance times the latter.
+    spread = log_a[positive].max() - log_a[positive].min()
+    return (spread - np.log(tolerance)) / rates.min()
+
+
+def _coarticulate_block(t, start, end, reach_end, log_a, rates, targets, margin, tolerance):
+    """(n, P) values at frame times ``t`` (one block) from the segments within ``margin`` of it."""
+    while True:
+        first = int(np.searchsorted(reach_end, t.min() - margin, side="left"))
+        stop = int(np.searchsorted(start, t.max() + margin, side="right"))
+        first, stop = min(first, stop - 1), max(stop, 1)
+        window = slice(max(first, 0), stop)
+        if t.size > 1 and t.size * (stop - window.start) * log_a.shape[1] > _BLOCK_VALUES:
+            # A wide window (slow decay, many short segments): fewer frames at a time.
+            half = t.size // 2
+            return np.concatenate([
+                _coarticulate_block(t[:half], start, end, reach_end, log_a, rates, targets, margin, tolerance),
+                _coarticulate_block(t[half:], start, end, reach_end, log_a, rates, targets, margin, tolerance),
+            ])
+        # d[i, s]: distance from frame time i to segment s's interval, 0 inside it.
+        d = np.maximum(0.0, np.maximum(start[None, window] - t[:, None], t[:, None] - end[None, window]))
+        # log D[i, s, k] = log a[s, k] - theta[s, k] d[i, s]. Subtracting each frame's largest
+        # log-weight rescales numerator and denominator alike (the ratio is unchanged) and keeps
+        # exp() from underflowing to 0/0 far from all segments.
+        log_d = log_a[None, window, :] - rates[None, window, :] * d[:, :, None]
+        peak = log_d.max(axis=1, keepdims=True)
+        whole = window.start == 0 and window.stop == start.size
+        # A segment outside the window is farther than margin from every frame of the block, so
+        # its log-weight is at most the largest log a less the slowest decay over margin.
+        bound = np.max(log_a[np.isfinite(log_a)], initial=-np.inf) - rates.min() * margin
+        if whole or bound - peak.min() <= np.log(tolerance):
+            D = np.exp(log_d - peak)
+            return np.einsum("isk,sk->ik", D, targets[window]) / D.sum(axis=1)
+        margin = 2 * margin if np.isfinite(margin) and margin > 0 else np.inf
 
 
 def sentence_track(text_or_name="demo", *, fps=25.0):

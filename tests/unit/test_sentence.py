@@ -74,3 +74,68 @@ def test_phoneme_string_and_unknown_phoneme():
     assert track.duration == pytest.approx(0.3 + 2 * 0.09 + 2 * 0.16 + 0.3, abs=0.02)
     with pytest.raises(ValueError, match="'xx'"):
         sentence_track("m xx aa")
+
+
+def _full_coarticulation(segments, t, visemes=None):
+    """The dominance model summed over every segment at every frame (the definition)."""
+    from runtime.sentence import _targets_and_dominance
+
+    targets, dominance, rates = _targets_and_dominance(segments, PARAMETER_NAMES, visemes, 25.0)
+    start = np.array([s.start for s in segments])
+    end = np.array([s.end for s in segments])
+    d = np.maximum(0.0, np.maximum(start[None, :] - t[:, None], t[:, None] - end[None, :]))
+    log_d = np.log(dominance)[None] - rates[None] * d[:, :, None]
+    D = np.exp(log_d - log_d.max(axis=1, keepdims=True))
+    return np.einsum("isk,sk->ik", D, targets) / D.sum(axis=1)
+
+
+def _random_speech(seconds, seed=0):
+    """Timed viseme segments of random phones, with a few pauses, about ``seconds`` long."""
+    from runtime.phonemes import ARPABET_VISEMES, phone_segments
+
+    rng = np.random.default_rng(seed)
+    phones, t, names = [], 0.0, sorted(ARPABET_VISEMES)
+    while t < seconds:
+        d = rng.uniform(0.03, 0.25)
+        phones.append((t, t + d, names[rng.integers(len(names))]))
+        t += d + (rng.uniform(0.1, 1.0) if rng.random() < 0.05 else 0.0)
+    return phone_segments(phones)
+
+
+def test_windowed_coarticulation_equals_the_full_sum():
+    from runtime.phonemes import VISEME_TABLE
+    from runtime.sentence import coarticulate
+    from runtime.timeline import frame_times
+
+    demo_segments = sentence_segments("demo")
+    t = frame_times(demo_segments[-1].end, 25.0)
+    np.testing.assert_allclose(coarticulate(demo_segments, t), _full_coarticulation(demo_segments, t), atol=1e-9)
+    segments = _random_speech(40.0)
+    # More than one block of frames, and times out of order and beyond both ends.
+    t = np.concatenate([frame_times(segments[-1].end, 25.0), [segments[-1].end + 3.0, -2.0, 7.3]])[::-1]
+    windowed = coarticulate(segments, t, visemes=VISEME_TABLE)
+    np.testing.assert_allclose(windowed, _full_coarticulation(segments, t, VISEME_TABLE), atol=1e-9)
+
+
+def test_coarticulation_memory_does_not_grow_with_frames_times_segments():
+    import tracemalloc
+
+    from runtime.phonemes import VISEME_TABLE
+    from runtime.sentence import coarticulate
+    from runtime.timeline import frame_times
+
+    # Two minutes at 25 fps: the full frames x segments x parameters array alone is ~170 MB.
+    segments = _random_speech(120.0, seed=1)
+    t = frame_times(segments[-1].end, 25.0)
+    seen = []
+    tracemalloc.start()
+    try:
+        values = coarticulate(segments, t, visemes=VISEME_TABLE, progress=lambda done, total: seen.append((done, total)))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert values.shape == (t.size, len(PARAMETER_NAMES)) and np.isfinite(values).all()
+    assert peak < 30e6, f"peak {peak / 1e6:.0f} MB"
+    # Progress in frames, ending at all of them.
+    assert seen[-1] == (t.size, t.size) and len(seen) > 1
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
