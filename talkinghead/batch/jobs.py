@@ -41,6 +41,10 @@ VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
 # The frame field of an image pattern, as render.images.ImageSequenceWriter takes it.
 _FRAME_FIELD = re.compile(r"%0?\d*d")
 
+#: Staging folders of the jobs being rendered, inside OUTDIR (removed when the batch ends): no
+#: job's output may lie there.
+STAGING = ".batch-staging"
+
 #: Speaking rates ``text`` jobs accept, words per minute (as ``talkinghead say``).
 RATES = (80, 450)
 
@@ -150,12 +154,13 @@ def read_jobs(path):
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # utf-8-sig: a byte-order mark (Excel's "CSV UTF-8") is read as nothing, as tracks do.
+        text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as error:
         raise JobsFormatError(f"{path}: expected UTF-8 text (JSON lines or CSV), found {error.reason}") from None
     entries = _csv_entries(path, text) if path.suffix.lower() == ".csv" else _json_entries(text)
     base = path.resolve().parent
-    jobs, rejected, owners = [], [], {}
+    jobs, rejected, owners, patterns = [], [], {}, {}
     for line, record in entries:
         name = record.get("output") if isinstance(record, dict) and isinstance(record.get("output"), str) else None
         try:
@@ -164,7 +169,13 @@ def read_jobs(path):
             job = _job(line, record, base)
             if job.output in owners:
                 raise _JobError(f"output: {job.output!r} is also the output of the job on line {owners[job.output]}")
+            clash = None if job.is_video else patterns.get(_pattern_key(job.output))
+            if clash is not None:
+                raise _JobError(f"output: {job.output!r} can name the same files as {clash[1]!r}, the output of "
+                                f"the job on line {clash[0]}; give the frames another name or folder")
             owners[job.output] = line
+            if not job.is_video:
+                patterns[_pattern_key(job.output)] = (line, job.output)
             jobs.append(job)
         except _JobError as error:
             rejected.append(Rejected(line, _name(name, line), f"{path}: line {line}: {error}"))
@@ -185,6 +196,17 @@ def _name(output, line):
         return _output(output)
     except _JobError:
         return f"line {line}"
+
+
+def _pattern_key(output):
+    """What two image patterns share when they can name the same file.
+
+    ``%d``, ``%01d`` and ``%05d`` all write frame 12345 as ``12345``, and ``f%d`` writes frame 10
+    as ``f1%d`` writes frame 0: a pattern's name is its text around the frame field with the
+    digits next to the field left out, and two patterns of one name can collide.
+    """
+    match = _FRAME_FIELD.search(output)
+    return output[:match.start()].rstrip("0123456789"), output[match.end():].lstrip("0123456789")
 
 
 def _json_entries(text):
@@ -277,6 +299,9 @@ def _output(value):
     path = PurePosixPath(value.replace(os.sep, "/"))
     if path.is_absolute() or ".." in path.parts:
         raise _JobError(f"output: expected a path inside the output folder, found {value!r}")
+    if path.parts and path.parts[0] == STAGING:
+        raise _JobError(f"output: {STAGING}/ is the batch's own staging folder (emptied when the batch ends), "
+                        f"found {value!r}; choose another folder")
     if path.suffix.lower() not in VIDEO_SUFFIXES and (value.count("%") != 1 or not _FRAME_FIELD.search(value)):
         raise _JobError(f"output: expected a video (.mp4) or an image pattern with one frame field such as "
                         f"frames/%05d.png, found {value!r}")

@@ -167,19 +167,22 @@ class LocalPool:
     @staticmethod
     def _service(worker, dispatcher, progress, finished):
         """Read a worker's messages; False when it has died (its task is then retried or failed)."""
-        ended = False
+        ended, messages = False, []
         try:
             while worker.conn.poll():
-                message = worker.conn.recv()
-                if message[0] == "progress":
-                    progress(worker.task, worker.process.pid, *message[1:])
-                else:
-                    task = worker.task
-                    worker.release_stage()
-                    dispatcher.done(task)
-                    finished(task, message[1])
+                messages.append(worker.conn.recv())
         except (EOFError, OSError):
             ended = True
+        # Outside the pipe's try: an error of the callbacks (the summary on a full disk) is the
+        # driver's own and stops the batch; it is no sign of a dead worker.
+        for message in messages:
+            if message[0] == "progress":
+                progress(worker.task, worker.process.pid, *message[1:])
+            else:
+                task = worker.task
+                worker.release_stage()
+                dispatcher.done(task)
+                finished(task, message[1])
         if not ended and worker.process.is_alive():
             return True
         worker.process.join(STOP_TIMEOUT)

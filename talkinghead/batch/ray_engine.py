@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import socket
 import tempfile
 import time
 from dataclasses import dataclass, replace
@@ -36,10 +37,30 @@ from .worker import WorkerState, describe_error, share_cores
 
 #: Seconds between progress polls of the busy actors.
 POLL_INTERVAL = 0.25
+#: Seconds to wait for a cluster's port to answer before ray.init (which retries for minutes).
+CONNECT_TIMEOUT = 10.0
 
 
 class ClusterError(InputError):
     """The Ray cluster named cannot be reached (the message names the address and the reason)."""
+
+
+def _check_reachable(address, timeout=CONNECT_TIMEOUT):
+    """Raise ClusterError within ``timeout`` s when nothing answers at HOST:PORT or ray://HOST:PORT.
+
+    ``ray.init`` keeps retrying an address where nothing listens for many minutes; a plain TCP
+    connection says at once whether anything is there. ``auto`` (found by Ray itself) is not checked.
+    """
+    where = address[len("ray://"):] if address.startswith("ray://") else address
+    host, _, port = where.rpartition(":")
+    if not host or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as error:
+        reason = f"no answer within {timeout:g} s" if isinstance(error, TimeoutError) else (error.strerror or str(error))
+        raise ClusterError(f"--ray {address}: cannot connect to a Ray cluster ({reason} at {host}:{port})") from None
 
 
 @dataclass(frozen=True)
@@ -188,6 +209,8 @@ class RayEngine:
         options = {"include_dashboard": False, "logging_level": logging.WARNING}
         if self.address is None:
             options["num_cpus"] = self.num_cpus or os.cpu_count() or 1
+        if self.address is not None:
+            _check_reachable(self.address)
         try:
             ray.init(address=self.address, **options)
         except ConnectionError as error:

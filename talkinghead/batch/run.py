@@ -14,14 +14,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from render.progress import progress_bar
+from runtime.atomic import output_error
+from runtime.errors import InputError
 
 from .engine import Task
-from .jobs import FileDigests, input_hash, read_jobs
+from .guard import OutdirLock, refuse_outputs_over_inputs
+from .jobs import STAGING, FileDigests, input_hash, read_jobs
 from .summary import SUMMARY_NAME, JobRecord, SummaryLog, is_current, read_summary
 from .worker import describe_error
 
-#: Staging folders of the jobs being rendered, inside OUTDIR (removed when the batch ends).
-STAGING = ".batch-staging"
+class BatchOutputError(InputError):
+    """The output folder named with -o cannot be one (a file is there)."""
 
 
 @dataclass(frozen=True)
@@ -124,9 +127,25 @@ def run_batch(jobs, outdir, *, engine=None, quiet=False, on_progress=None):
     from .pool import LocalPool
 
     job_list = read_jobs(jobs)
-    engine = engine or LocalPool()
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+    _make_outdir(outdir)
+    with OutdirLock(outdir):
+        return _run_locked(refuse_outputs_over_inputs(job_list, outdir), outdir, engine or LocalPool(), quiet,
+                           on_progress, __version__)
+
+
+def _make_outdir(outdir):
+    """Make the output folder, or say in one line why it cannot be one."""
+    if outdir.exists() and not outdir.is_dir():
+        raise BatchOutputError(f"-o {outdir}: expected an output folder, found a file")
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise output_error(error, outdir) from None
+
+
+def _run_locked(job_list, outdir, engine, quiet, on_progress, version):
+    """:func:`run_batch` once it holds OUTDIR's lock."""
     summary_path = outdir / SUMMARY_NAME
     previous = read_summary(summary_path)
     order = [e.output for e in sorted(job_list.jobs + job_list.rejected, key=lambda e: e.line)]
@@ -139,7 +158,7 @@ def run_batch(jobs, outdir, *, engine=None, quiet=False, on_progress=None):
         with SummaryLog(summary_path, previous, order) as log:
             for rejected in job_list.rejected:
                 log.add(JobRecord(job=rejected.output, line=rejected.line, status="failed", error=rejected.error))
-            tasks = _tasks(job_list.jobs, outdir, previous, log, version=__version__)
+            tasks = _tasks(job_list.jobs, outdir, previous, log, version=version)
 
             def progress(task, worker, done, total):
                 bar.update(task.job.output, done, total)

@@ -5,8 +5,9 @@ Each record holds ``job`` (its output, relative to OUTDIR), ``line`` (in the job
 the inputs and settings, see :func:`talkinghead.batch.jobs.input_hash`), ``attempts`` and
 ``warnings``.
 
-While a batch runs, each finished job's record is appended and flushed at once, so a batch
-that is killed keeps what it finished; at the end the file is rewritten atomically with one
+While a batch runs, each finished job's record is appended whole and synced at once, so a batch
+that is killed keeps what it finished (a line that cannot be written whole, on a full disk, is
+cut off again and the run stops with an OutputError naming the summary); at the end the file is rewritten atomically with one
 record per job (this run's, then those of jobs this run did not name). Reading takes the last
 record of each job and ignores a torn last line.
 """
@@ -18,7 +19,7 @@ import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from runtime.atomic import atomic_path
+from runtime.atomic import atomic_path, output_error
 
 SUMMARY_NAME = "batch-summary.jsonl"
 STATUSES = ("ok", "failed", "skipped")
@@ -113,23 +114,44 @@ class SummaryLog:
             with open(self.path, "rb") as stream:
                 stream.seek(-1, os.SEEK_END)
                 torn = stream.read(1) != b"\n"
-        self._stream = open(self.path, "a", encoding="utf-8")
-        if torn:
-            # A run killed mid-line left a torn record: start ours on a line of its own.
-            self._stream.write("\n")
+        try:
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            if torn:
+                # A run killed mid-line left a torn record: start ours on a line of its own.
+                os.write(self._fd, b"\n")
+        except OSError as error:
+            raise output_error(error, self.path) from None
 
     def add(self, record):
-        """Record a finished job: one line, flushed to the file before returning."""
+        """Record a finished job: one whole line, on disk before returning.
+
+        Raises
+        ------
+        runtime.errors.OutputError
+            The line could not be written (a full disk): the file is cut back to its last whole
+            record and the error names the summary.
+        """
         self.records[record.job] = record
-        self._stream.write(record.to_json() + "\n")
-        self._stream.flush()
-        os.fsync(self._stream.fileno())
+        data = (record.to_json() + "\n").encode("utf-8")
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            written = 0
+            while written < len(data):
+                written += os.write(self._fd, data[written:])
+            os.fsync(self._fd)
+        except OSError as error:
+            try:
+                os.ftruncate(self._fd, end)  # no torn record: the line is whole or absent
+            except OSError:
+                pass
+            raise output_error(error, self.path) from None
 
     def close(self):
         """Rewrite the file with one record per job, atomically."""
-        if self._stream.closed:
+        if self._fd is None:
             return
-        self._stream.close()
+        os.close(self._fd)
+        self._fd = None
         ours = [self.records[job] for job in self.order if job in self.records]
         others = [r for job, r in self.previous.items() if job not in self.records]
         with atomic_path(self.path) as tmp:
@@ -139,5 +161,11 @@ class SummaryLog:
         return self
 
     def __exit__(self, exc_type, exc, tb):
-        self.close()
+        if exc_type is None:
+            self.close()
+            return False
+        try:
+            self.close()
+        except OSError:
+            pass  # the error that stopped the run is the one to report (the appended lines remain)
         return False
