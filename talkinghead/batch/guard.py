@@ -2,8 +2,9 @@
 
 Two runs on one output folder would empty each other's staging folder and rewrite each other's
 summary, so a run holds an exclusive lock (``flock``) on ``OUTDIR/.batch-lock`` for its whole
-life; the file holds the holder's pid for the refusal message. The kernel drops the lock when
-the holder exits, however it ends, so a killed run never leaves OUTDIR locked.
+life; the file holds the holder's pid for the refusal message and is removed when the run ends.
+The kernel drops the lock when the holder exits, however it ends, so a killed run never leaves
+OUTDIR locked (the file it leaves is locked afresh by the next run).
 
 A job whose output would replace one of the batch's inputs (its own audio, another job's track,
 the jobs file) is refused before anything renders, as ``play`` refuses it.
@@ -51,20 +52,29 @@ class OutdirLock:
         self._fd = None
 
     def __enter__(self):
-        try:
-            # Not through runtime.atomic: a lock must be one inode that every run opens in place.
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as error:
-            raise output_error(error, self.path) from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+        while True:
+            try:
+                # Not through runtime.atomic: a lock is one inode that every run opens in place.
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as error:
+                raise output_error(error, self.path) from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+                os.close(fd)
+                raise BatchLockedError(
+                    f"{self.outdir}: another batch (pid {holder}) is writing into this output folder; "
+                    f"wait for it to end or choose another -o"
+                ) from None
+            # The holder before us removes the file as it ends: a lock on a removed inode is no
+            # lock on the folder, so open the path again.
+            try:
+                if os.stat(self.path).st_ino == os.fstat(fd).st_ino:
+                    break
+            except FileNotFoundError:
+                pass
             os.close(fd)
-            raise BatchLockedError(
-                f"{self.outdir}: another batch (pid {holder}) is writing into this output folder; "
-                f"wait for it to end or choose another -o"
-            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd
@@ -72,7 +82,12 @@ class OutdirLock:
 
     def __exit__(self, exc_type, exc, tb):
         if self._fd is not None:
-            os.close(self._fd)  # releases the lock; the file stays (removing it would race a waiting run)
+            # Removed while still locked, so no run can lock this inode and take it for the folder's.
+            try:
+                os.unlink(self.path)
+            except OSError:
+                pass
+            os.close(self._fd)
             self._fd = None
         return False
 

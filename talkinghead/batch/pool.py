@@ -27,10 +27,17 @@ PROGRESS_INTERVAL = 0.2
 STOP_TIMEOUT = 5.0
 
 
+def _exit_on_signal(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def _serve(conn, backend, cores):
     """A worker process: render tasks from ``conn`` until None or the driver goes away."""
     # Ctrl-C reaches the whole process group: the driver decides, and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The driver stops a busy worker with SIGTERM: exit through the finally blocks, so the job's
+    # temporary folder goes and multiprocessing unregisters its semaphores (no "leaked" warning).
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     share_cores(cores)
     state = WorkerState(backend=backend)
     try:
@@ -57,6 +64,8 @@ def _serve(conn, backend, cores):
                 except OSError as error:
                     outcome = Outcome(ok=False, seconds=outcome.seconds, error=describe_error(error))
             conn.send(("done", outcome))
+    except (BrokenPipeError, ConnectionResetError):
+        return  # the driver is gone (killed): nobody to report to, and no traceback
     finally:
         state.close()
 
@@ -96,6 +105,9 @@ class _Worker:
                 self.conn.send(None)
             except OSError:
                 pass
+            self.process.join(STOP_TIMEOUT)
+        if self.process.is_alive():  # busy (the batch was interrupted): let it clean up, then kill
+            self.process.terminate()
             self.process.join(STOP_TIMEOUT)
         if self.process.is_alive():
             self.process.kill()

@@ -131,7 +131,6 @@ class SummaryLog:
             The line could not be written (a full disk): the file is cut back to its last whole
             record and the error names the summary.
         """
-        self.records[record.job] = record
         data = (record.to_json() + "\n").encode("utf-8")
         end = os.lseek(self._fd, 0, os.SEEK_END)
         try:
@@ -145,6 +144,7 @@ class SummaryLog:
             except OSError:
                 pass
             raise output_error(error, self.path) from None
+        self.records[record.job] = record
 
     def close(self):
         """Rewrite the file with one record per job, atomically."""
