@@ -168,3 +168,34 @@ def test_a_job_whose_worker_dies_twice_fails_alone(batch_inputs, tmp_path, no_pr
     assert records["long.mp4"].error == f"worker process {hook.killed[1]} died (signal SIGKILL), on each of 2 attempts"
     assert records["short.mp4"].status == "ok"
     assert files_under(tmp_path / "out") == ["batch-summary.jsonl", "short.mp4"]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_stopped_batch_leaves_no_temporary_folder_and_no_warning(batch_package, tmp_path, signum,
+                                                                   no_processes_left):
+    import subprocess
+    import sys
+    import time
+
+    # 16 s of track: the workers are still busy when the signal comes.
+    (tmp_path / "long.csv").write_text("time,jaw_open\n" + "".join(f"{i * 0.04:.2f},{i % 10 / 5}\n" for i in range(400)))
+    jobs = tmp_path / "jobs.jsonl"
+    jobs.write_text("".join(json.dumps({"package": str(batch_package), "track": "long.csv", "output": output, **SMALL})
+                            + "\n" for output in ("a/%03d.png", "b.mp4")))
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    driver = subprocess.Popen(
+        [sys.executable, "-m", "talkinghead", "batch", str(jobs), "-o", str(tmp_path / "out"), "--workers", "2", "-q"],
+        env={**os.environ, "TMPDIR": str(scratch)}, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+    deadline = time.monotonic() + 120
+    while len(list(scratch.iterdir())) < 2 and time.monotonic() < deadline:  # each busy worker's scratch folder
+        time.sleep(0.1)
+    assert len(list(scratch.iterdir())) == 2, "the workers never started their jobs"
+    # Ctrl-C reaches the whole process group; SIGTERM (a service manager's stop) the driver alone.
+    os.killpg(driver.pid, signum) if signum == signal.SIGINT else driver.send_signal(signum)
+    _, err = driver.communicate(timeout=60)
+    assert driver.returncode == 128 + signum
+    assert len(err.strip().splitlines()) == 1 and "leaked" not in err and "Traceback" not in err, err
+    assert list(scratch.iterdir()) == []
+    assert files_under(tmp_path / "out") == ["batch-summary.jsonl"]
