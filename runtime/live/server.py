@@ -60,6 +60,9 @@ __all__ = ["LiveServer", "ServerStats"]
 ROLES = ("subscribe", "publish")
 #: Seconds a closing handshake may take before the TCP connection is aborted.
 CLOSE_TIMEOUT = 2.0
+#: Longest request target (path and query), characters, answered otherwise than 414: the page, the
+#: scripts and a token fit many times over, and no path beyond it reaches the file system.
+MAX_TARGET = 2048
 _TYPES = {".js": "text/javascript; charset=utf-8", ".mjs": "text/javascript; charset=utf-8",
           ".json": "application/json", ".wasm": "application/wasm"}
 
@@ -132,9 +135,13 @@ class LiveServer:
                  limits=Limits(), origins=()):
         if token is not None and not str(token):
             raise InputError("token: expected a non-empty string, found ''")
+        if not isinstance(host, str) or not host.strip():
+            # An empty host binds every interface: an unset variable must not expose the server.
+            raise InputError(f"host: expected an address or name to listen on such as 127.0.0.1 (0.0.0.0 for "
+                             f"every interface), found {host!r}")
         self.package = package
         self.model = None if model is None else bytes(model)
-        self.host, self.requested_port = host, int(port)
+        self.host, self.requested_port = host.strip(), int(port)
         self.token = None if token is None else str(token).encode("utf-8")
         self.three = three
         self.limits = limits
@@ -332,6 +339,9 @@ class LiveServer:
 
     def _process_request(self, connection, request):
         """A Response for plain HTTP and refused handshakes; None accepts the WebSocket."""
+        if len(request.path) > MAX_TARGET:
+            return self._refuse(414, f"request target of {len(request.path)} characters, over the limit of "
+                                f"{MAX_TARGET}\n")
         split = urlsplit(request.path)
         query = _query(request.path)
         upgrade = request.headers.get("Upgrade", "").lower() == "websocket"
@@ -400,9 +410,12 @@ def _static_file(root, relative):
         path = (root / relative).resolve()
     except (OSError, RuntimeError, ValueError):
         return None
-    if not path.is_relative_to(root) or path.suffix not in _TYPES or not path.is_file():
+    try:
+        if not path.is_relative_to(root) or path.suffix not in _TYPES or not path.is_file():
+            return None
+        return path.read_bytes()
+    except OSError:  # a name too long for the file system, unreadable: not a file we serve
         return None
-    return path.read_bytes()
 
 
 def _script_json(value):

@@ -523,3 +523,39 @@ def test_a_vmc_receiver_gets_the_blend_values_of_each_frame():
         assert chunk[-1] == "apply"
         assert [name for name, _ in chunk[:-1]] == list(PARAMETER_NAMES)
         np.testing.assert_allclose([v for _, v in chunk[:-1]], expected_alpha(**alpha), rtol=1e-6)  # OSC floats are 32-bit
+
+
+def test_a_very_long_request_path_is_answered_without_a_traceback(tmp_path, caplog):
+    import logging
+    import urllib.error
+    import urllib.request
+
+    three = tmp_path / "three"
+    three.mkdir()
+
+    def status(url):
+        try:
+            with urllib.request.urlopen(url) as response:
+                return response.status
+        except urllib.error.HTTPError as error:
+            return error.code
+
+    async def main():
+        async with LiveServer(square_package(), port=0, three=three) as server:
+            long_name = await asyncio.to_thread(status, server.url + "three/" + "a" * 300 + ".js")  # > NAME_MAX
+            very_long = await asyncio.to_thread(status, server.url + "three/" + "a/" * 3000 + "x.js")
+            page = await asyncio.to_thread(status, server.url)  # still serving
+            return long_name, very_long, page
+
+    with caplog.at_level(logging.ERROR):
+        assert run(main()) == (404, 414, 200)
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR], caplog.text
+
+
+@pytest.mark.parametrize("host", ["", "  ", None])
+def test_an_empty_host_is_refused_rather_than_every_interface(host):
+    from runtime.errors import InputError
+
+    with pytest.raises(InputError, match=r"host: expected an address or name to listen on such as 127.0.0.1 "
+                                         r"\(0.0.0.0 for every interface\), found"):
+        LiveServer(square_package(), host=host, port=0)
