@@ -59,6 +59,39 @@ from runtime.parameters import (
 FAST_QUEUE_SAMPLES = 64
 
 
+#: Longest stream line, characters: a line over it is skipped without being held in memory
+#: (a frame of every parameter of a large package is a few kilobytes).
+MAX_LINE = 1 << 20
+
+
+class _LongLine(str):
+    """Stands for a line over :data:`MAX_LINE` that was read past, not kept."""
+
+
+def bounded_lines(source, limit=MAX_LINE):
+    """The lines of ``source``, each over ``limit`` characters replaced by a :class:`_LongLine`.
+
+    A text stream (anything with ``readline(size)``, as ``sys.stdin``) is read at most
+    ``limit + 1`` characters at a time, so a line of any length costs no more memory than that;
+    another iterable of str is passed through with long lines replaced.
+    """
+    readline = getattr(source, "readline", None)
+    if readline is None:
+        for text in source:
+            yield _LongLine() if len(text.rstrip("\r\n")) > limit else text
+        return
+    while True:
+        text = readline(limit + 1)
+        if not text:
+            return
+        if len(text) <= limit or (len(text) == limit + 1 and text.endswith("\n")):
+            yield text
+            continue
+        while text and not text.endswith("\n"):  # read past the rest of the line
+            text = readline(limit + 1)
+        yield _LongLine()
+
+
 class StreamWarning(UserWarning):
     """A stream line that was skipped (its number and the reason are in the message)."""
 
@@ -283,10 +316,15 @@ class StreamPlayer:
         # Whatever happens to the source (a closed stdin, bytes that are not text), the end
         # sentinel goes out, so the frame loop never waits for a reader that is gone.
         try:
-            for number, text in enumerate(lines, 1):
+            for number, text in enumerate(bounded_lines(lines), 1):
                 if self._stop.is_set():
                     break
                 self.stats.lines += 1
+                if isinstance(text, _LongLine):
+                    self.stats.skipped += 1
+                    warnings.warn(f"stream line {number}: longer than {MAX_LINE:,} characters; line skipped",
+                                  StreamWarning, stacklevel=2)
+                    continue
                 try:
                     sample = self.parser.parse(number, text)
                     if sample is not None and sample.t is not None and not self.paced:

@@ -99,6 +99,42 @@ def test_malformed_line_warns_with_its_number_and_the_stream_goes_on(make_render
     assert stats.frames == 3 and stats.skipped == 1 and stats.lines == 5
 
 
+class HugeLineStdin:
+    """A text stream like sys.stdin whose second line has ``size`` characters, made as it is read."""
+
+    def __init__(self, size):
+        self.parts = [json_line(0.0) + "\n", None, json_line(0.04, lip_open=1) + "\n"]
+        self.left = size
+        self.largest = 0
+
+    def readline(self, size=-1):
+        while self.parts and self.parts[0] is None and self.left == 0:
+            self.parts.pop(0)
+        if not self.parts:
+            return ""
+        if self.parts[0] is not None:
+            return self.parts.pop(0)
+        n = self.left if size is None or size < 0 else min(size, self.left)
+        self.left -= n
+        self.largest = max(self.largest, n)
+        return "x" * n + ("\n" if self.left == 0 else "")
+
+    def __iter__(self):
+        return iter(self.readline, "")
+
+
+def test_a_line_over_the_bound_is_skipped_without_being_read_whole(make_renderer, package):
+    from runtime.player import MAX_LINE
+
+    renderer = make_renderer(package, size=(32, 32))
+    source = HugeLineStdin(50 * MAX_LINE)
+    sink = ListSink()
+    with pytest.warns(StreamWarning, match=rf"stream line 2: longer than {MAX_LINE:,} characters; line skipped"):
+        stats = StreamPlayer(renderer, parser(), fps=25, paced=False).run(source, sink)
+    assert stats.frames == 2 and stats.skipped == 1 and stats.lines == 3
+    assert source.largest <= MAX_LINE + 1  # never more of the line in memory at once
+
+
 def slow_source(lines, pause):
     for line in lines:
         yield line
