@@ -432,8 +432,13 @@ class StreamPlayer:
                         break
                     current = sample
                     shown.append(sample)
-                while self.clock() < due and not self._stop.is_set():
-                    self.sleep(min(due - self.clock(), period))
+                while not self._stop.is_set():
+                    # One reading of the clock per wait: reading it twice, a loaded machine can
+                    # pass the due time in between and ask for a negative sleep (a ValueError).
+                    wait = due - self.clock()
+                    if wait <= 0:
+                        break
+                    self.sleep(min(wait, period))
                 if ended and not shown:
                     break
             self._frame(current, sink, shown)
