@@ -40,6 +40,10 @@ FRAME_OFFSET = _WINDOW / 2 - _FRAME / 2
 #: Frames a phone lasts at least (three HMM states, one frame each).
 MIN_PHONE_FRAMES = 3
 _BLOCK = 1.0  # s of audio per process_raw call
+#: Seconds of audio per phone-level pass at most (cut at pauses between words): PocketSphinx's
+#: state alignment holds memory for the whole utterance, ~2 MB a second and faster than linear.
+_PIECE = 30.0
+_PIECE_MARGIN = 5  # frames of a pause kept at each end of a piece
 #: Most of the speech may not align to silence: above this share of the loud frames, words are
 #: missing from the transcript.
 MAX_UNCOVERED = 0.3
@@ -201,20 +205,78 @@ class Aligner:
         self._decode(pcm, progress, 0, total)
         if not self._complete(words):
             raise AlignmentError(self._failure(audio, words, where))
-        decoder.set_alignment()
-        try:
-            self._decode(pcm, progress, len(pcm), total)
-        except RuntimeError:
-            raise AlignmentError(f"{where}: PocketSphinx found no phone alignment for the words it aligned") from None
-        alignment = decoder.get_alignment()
-        if alignment is None:
-            raise AlignmentError(self._failure(audio, words, where))
-        entries = [(p.start, p.duration, p.name) for p in alignment.phones()]
+        pieces = self._pieces(len(words), len(pcm)) if len(pcm) > _PIECE * ALIGNER_RATE else None
+        entries = self._align_pieces(pcm, words, pieces, progress, total) if pieces else None
+        if entries is None:  # one piece, or a piece PocketSphinx would not align alone
+            entries = self._phone_pass(pcm, progress, len(pcm), total, where)
         if not entries:
             raise AlignmentError(self._failure(audio, words, where))
         phones = self._contiguous(entries, audio.duration)
         self._check_speech_covered(audio, phones, where)
         return phones
+
+    def _phone_pass(self, pcm, progress, done, total, where, offset=0):
+        """The phone pass after a complete word pass: (first frame + offset, frames, phone) entries."""
+        decoder = self._decoder
+        decoder.set_alignment()
+        try:
+            self._decode(pcm, progress, done, total)
+        except RuntimeError:
+            raise AlignmentError(f"{where}: PocketSphinx found no phone alignment for the words it aligned") from None
+        alignment = decoder.get_alignment()
+        if alignment is None:
+            return []
+        return [(p.start + offset, p.duration, p.name) for p in alignment.phones()]
+
+    def _pieces(self, n_words, n_samples):
+        """Cuts of the word pass into pieces of at most :data:`_PIECE` s where pauses allow:
+        ``[(first word, stop word, first frame, stop frame)]``, cut in the middle of the last pause
+        that keeps a piece within the limit (a stretch without a pause stays whole). A piece keeps
+        :data:`_PIECE_MARGIN` frames of the pause at each cut, the rest of it is silence: a
+        piece's first phone could otherwise reach back over the pause. None when there is only
+        one piece."""
+        words = [(s.word, s.start_frame, s.end_frame + 1) for s in self._decoder.seg()
+                 if s.word not in _SILENCES and not s.word.startswith("<")]
+        words = [(w.split("(")[0], a, b) for w, a, b in words]
+        if len(words) != n_words:
+            return None
+        limit = int(_PIECE / _FRAME)
+        end_frame = n_samples // int(_FRAME * ALIGNER_RATE)
+        pieces, first, start = [], 0, 0
+        pause = None  # (word after it, end of the piece before, start of the piece after): where to cut
+        for i in range(1, n_words + 1):
+            stop = end_frame if i == n_words else words[i - 1][2]
+            if stop - start > limit and pause is not None and pause[0] > first:
+                pieces.append((first, pause[0], start, pause[1]))  # cut at the last pause that fits
+                first, start = pause[0], pause[2]
+            gap = 0 if i == n_words else words[i][1] - words[i - 1][2]
+            if gap > 0:  # a pause between words i-1 and i: each piece keeps a little of it
+                keep = min(_PIECE_MARGIN, gap // 2)
+                pause = (i, words[i - 1][2] + keep, words[i][1] - keep)
+        pieces.append((first, n_words, start, end_frame))
+        return pieces if len(pieces) > 1 else None
+
+    def _align_pieces(self, pcm, words, pieces, progress, total):
+        """Phone entries of each piece aligned alone (memory bounded by the piece); None if one fails."""
+        hop = int(_FRAME * ALIGNER_RATE)
+        decoder = self._decoder
+        entries = []
+        for first, stop, start, end in pieces:
+            part = pcm[start * hop: end * hop]
+            decoder.set_align_text(" ".join(words[first:stop]))
+            self._decode(part, None, 0, 0)
+            if not self._complete(words[first:stop]):
+                return None
+            try:
+                found = self._phone_pass(part, None, 0, 0, "", offset=start)
+            except AlignmentError:
+                return None
+            if not found:
+                return None
+            entries += found
+            if progress is not None:
+                progress(len(pcm) + end * hop if end * hop < len(pcm) else total, total)
+        return entries
 
     def recognise(self, audio, *, progress=None):
         """Phone timings of ``audio`` without a transcript (PocketSphinx's phone loop).

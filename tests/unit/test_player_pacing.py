@@ -3,7 +3,6 @@
 import json
 import time
 
-
 from runtime.player import LineParser, StreamPlayer
 
 

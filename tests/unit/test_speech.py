@@ -176,3 +176,33 @@ def test_recording_follows_the_audio_not_the_phoneme_file(shared_data, aligner):
     assert abs(spoken[0].start - onset) <= 0.040
     # demoEnglish.txt puts the first phone at 0.22 s; the recording starts later.
     assert spoken[0].start > 0.3
+
+
+def test_a_long_recording_is_phone_aligned_in_pieces_as_well_as_whole(tmp_path, monkeypatch):
+    import speech.align as align
+
+    text = " ".join(SENTENCES * 2)
+    synthesis, audio = _spoken(tmp_path, text)
+    whole = Aligner().align(audio, text)
+    # Pieces of at most 4 s (30 s in use): the phone pass runs on each piece alone.
+    monkeypatch.setattr(align, "_PIECE", 4.0)
+    aligner = Aligner()
+    passes = []
+    real_phone_pass = aligner._phone_pass
+
+    def phone_pass(pcm, *args, **kwargs):
+        passes.append(len(pcm) / ALIGNER_RATE)
+        return real_phone_pass(pcm, *args, **kwargs)
+
+    monkeypatch.setattr(aligner, "_phone_pass", phone_pass)
+    pieces = aligner.align(audio, text)
+    assert len(passes) >= 3 and max(passes) <= 4.0
+    assert [p.phone for p in pieces if p.phone != "sil"] == [p.phone for p in whole if p.phone != "sil"]
+    assert pieces[0].start == 0.0 and pieces[-1].end == pytest.approx(audio.duration)
+    moved = [abs(a.start - b.start) for a, b in zip([p for p in pieces if p.phone != "sil"],
+                                                    [p for p in whole if p.phone != "sil"])]
+    assert np.median(moved) == 0.0  # most boundaries exactly where the whole alignment puts them
+    # As close to the synthesiser's own timings as the whole alignment is.
+    assert len(match_phones(synthesis.phones, pieces)) >= 0.9 * sum(p.phone != "sil" for p in synthesis.phones)
+    errors = list(boundary_errors(synthesis.phones, pieces))
+    assert np.median(errors) <= 0.020 and np.percentile(errors, 90) <= 0.050
