@@ -80,7 +80,7 @@ class _AudioFeed:
         try:
             self._container = av.open(str(self.path))
         except av.FFmpegError as exc:
-            raise AudioInputError(f"{self.path}: cannot open as audio: {exc}") from None
+            raise AudioInputError(f"{self.path}: cannot open as audio: {_ffmpeg_reason(exc)}") from None
         try:
             if not self._container.streams.audio:
                 raise AudioInputError(f"{self.path}: expected an audio stream, found none")
@@ -160,7 +160,7 @@ def audio_duration(path):
             # No duration in the header: count the decoded samples.
             return sum(frame.samples for frame in container.decode(stream)) / stream.codec_context.sample_rate
     except av.FFmpegError as exc:
-        raise AudioInputError(f"{path}: cannot open as audio: {exc}") from None
+        raise AudioInputError(f"{path}: cannot open as audio: {_ffmpeg_reason(exc)}") from None
 
 
 class VideoWriter:
@@ -428,3 +428,8 @@ class VideoWriter:
     def duration(self):
         """Seconds of video written so far, ``n_frames / fps``."""
         return float(self.n_frames / self.fps)
+
+
+def _ffmpeg_reason(error):
+    """FFmpeg's words for an error, without its errno (``[Errno 1094995529]`` means nothing to a user)."""
+    return getattr(error, "strerror", None) or str(error)

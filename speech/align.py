@@ -165,7 +165,7 @@ class Aligner:
 
     # ------------------------------------------------------------------------------ public
 
-    def align(self, audio, text, *, progress=None, where="audio"):
+    def align(self, audio, text, *, progress=None, where="audio", text_where=None):
         """Phone timings of ``text`` spoken in ``audio``.
 
         Parameters
@@ -178,6 +178,8 @@ class Aligner:
             ``progress(done, total)`` in samples over both passes.
         where : str
             Name of the audio in error messages (its file name).
+        text_where : str, optional
+            Name of the transcript in error messages (its file name, for ``--transcript FILE``).
 
         Returns
         -------
@@ -195,7 +197,10 @@ class Aligner:
         """
         words = transcript_words(text)
         if not words:
-            raise TextError(f"transcript {text[:40]!r}: no speakable words (expected letters or digits)")
+            named = f"transcript {text[:40]!r}" if text_where is None else f"{text_where}: transcript"
+            if not text.strip():
+                raise TextError(f"{named}: the transcript is empty (expected the words spoken in {where})")
+            raise TextError(f"{named}: no speakable words (expected letters or digits)")
         pronunciations = [self.pronunciation(w) for w in words]
         pcm = self._pcm(audio)
         self._check_fits(audio, words, pronunciations, where)

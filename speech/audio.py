@@ -67,6 +67,7 @@ def read_audio(path, *, rate=ALIGNER_RATE):
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "no such audio file", str(path))
+    _check_wav_whole(path)
     chunks = []
     try:
         with av.open(str(path)) as container:
@@ -88,6 +89,41 @@ def read_audio(path, *, rate=ALIGNER_RATE):
         raise AudioError(f"{path}: the audio is silent (loudest 10 ms at {loudest:.0f} dBFS, speech needs "
                          f"more than {SILENCE_DBFS:.0f} dBFS)")
     return Audio(samples=samples, rate=int(rate))
+
+
+def _check_wav_whole(path):
+    """Raise AudioError when a RIFF WAVE file holds less audio than its header says (truncated).
+
+    FFmpeg reads what is there without a word, and a recording cut short then fails later as a
+    transcript that does not fit. Other formats are left to FFmpeg.
+    """
+    import struct
+
+    size = path.stat().st_size
+    with open(path, "rb") as stream:
+        head = stream.read(12)
+        if len(head) < 12 or head[:4] != b"RIFF" or head[8:12] != b"WAVE":
+            return
+        byte_rate = None
+        while True:
+            chunk = stream.read(8)
+            if len(chunk) < 8:
+                return
+            name, length = chunk[:4], struct.unpack("<I", chunk[4:])[0]
+            if name == b"fmt ":
+                fmt = stream.read(min(length, 16))
+                if len(fmt) >= 12:
+                    byte_rate = struct.unpack("<I", fmt[8:12])[0]
+                stream.seek(length - len(fmt) + (length & 1), 1)
+            elif name == b"data":
+                held = size - stream.tell()
+                # 0xFFFFFFFF (and 0) are what streaming writers put when the length is unknown.
+                if byte_rate and length not in (0, 0xFFFFFFFF) and length > held:
+                    raise AudioError(f"{path}: truncated WAV: its header promises {length / byte_rate:.2f} s of "
+                                     f"audio, the file holds {held / byte_rate:.2f} s")
+                return
+            else:
+                stream.seek(length + (length & 1), 1)
 
 
 def frame_energy_db(samples, rate, *, frame=_FRAME):

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import difflib
 import functools
+import itertools
 import threading
 from dataclasses import dataclass
 
@@ -152,10 +154,49 @@ def _engine():
     return lib, rate
 
 
+class _Voice(ctypes.Structure):
+    """eSpeak NG's ``espeak_VOICE`` (speak_lib.h): the fields before ``score`` are all we read."""
+
+    _fields_ = [("name", ctypes.c_char_p), ("languages", ctypes.c_void_p), ("identifier", ctypes.c_char_p),
+                ("gender", ctypes.c_ubyte), ("age", ctypes.c_ubyte), ("variant", ctypes.c_ubyte),
+                ("xx1", ctypes.c_ubyte), ("score", ctypes.c_int), ("spare", ctypes.c_void_p)]
+
+
+def voice_languages():
+    """The language names of the installed eSpeak NG voices (``en-us``, ``de``, ...), sorted.
+
+    Read from the library itself (``espeak_ListVoices``), so no ``espeak-ng`` program is needed.
+    """
+    lib, _ = _engine()
+    lib.espeak_ListVoices.argtypes = [ctypes.c_void_p]
+    lib.espeak_ListVoices.restype = ctypes.POINTER(ctypes.POINTER(_Voice))
+    voices = lib.espeak_ListVoices(None)
+    names = set()
+    for i in itertools.count():
+        if not voices[i]:
+            break
+        # "languages": a priority byte, a NUL-terminated name, ... ending in a 0 byte.
+        address, at = voices[i].contents.languages, 0
+        while address and ctypes.string_at(address + at, 1) != b"\0":
+            name = ctypes.string_at(address + at + 1)
+            names.add(name.decode("ascii", "replace"))
+            at += 2 + len(name)
+    return sorted(n for n in names if n)
+
+
 def _set_voice(lib, voice):
     if not voice or lib.espeak_SetVoiceByName(voice.encode()) != _EE_OK:
-        raise VoiceError(f"--voice {voice!r}: eSpeak NG has no such voice; expected a language such as "
-                         "en-us, en-gb, de, fr (espeak-ng --voices lists them)")
+        try:
+            known = voice_languages()
+        except (OSError, ValueError):
+            known = []
+        close = difflib.get_close_matches(str(voice).lower(), known, n=8, cutoff=0.5) if known else []
+        # A language is not always a voice name the library takes: suggest only those it does.
+        close = [name for name in close if lib.espeak_SetVoiceByName(name.encode()) == _EE_OK][:4]
+        hint = f"; the closest: {', '.join(close)}" if close else ""
+        counted = f" (eSpeak NG has {len(known)} voices)" if known else ""
+        raise VoiceError(f"voice {voice!r}: eSpeak NG has no such voice; expected a language such as en-us, en-gb, "
+                         f"de, fr{counted}{hint}")
 
 
 def _event_name(event):

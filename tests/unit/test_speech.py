@@ -143,6 +143,9 @@ def test_alignment_errors_say_where(tmp_path, aligner):
         aligner.align(audio, "Every morning")
     with pytest.raises(TextError, match="no speakable words"):
         aligner.align(audio, " -- ")
+    with pytest.raises(TextError, match=r"^words.txt: transcript: the transcript is empty \(expected the words "
+                                        r"spoken in speech.wav\)$"):
+        aligner.align(audio, " \n", where="speech.wav", text_where="words.txt")
 
 
 def test_phone_recognition_without_transcript(tmp_path):
@@ -206,3 +209,34 @@ def test_a_long_recording_is_phone_aligned_in_pieces_as_well_as_whole(tmp_path, 
     assert len(match_phones(synthesis.phones, pieces)) >= 0.9 * sum(p.phone != "sil" for p in synthesis.phones)
     errors = list(boundary_errors(synthesis.phones, pieces))
     assert np.median(errors) <= 0.020 and np.percentile(errors, 90) <= 0.050
+
+
+def test_a_truncated_wav_is_named_truncated(tmp_path):
+    whole = tmp_path / "whole.wav"
+    write_wav(whole, (8000 * np.sin(np.arange(48000) * 0.05)).astype(np.int16), 16000)  # 3 s
+    cut = tmp_path / "cut.wav"
+    cut.write_bytes(whole.read_bytes()[: 44 + 32000])  # a third of the samples
+    with pytest.raises(AudioError) as info:
+        read_audio(cut)
+    assert str(info.value) == f"{cut}: truncated WAV: its header promises 3.00 s of audio, the file holds 1.00 s"
+    assert read_audio(whole).duration == pytest.approx(3.0)
+
+
+def test_an_unknown_voice_names_close_voices_and_no_program(monkeypatch):
+    with pytest.raises(VoiceError) as info:
+        synthesise("hello", voice="en-uss")
+    message = str(info.value)
+    assert message.startswith("voice 'en-uss': eSpeak NG has no such voice; expected a language such as en-us")
+    assert "the closest: en-us" in message and "espeak-ng --voices" not in message
+    assert synthesise("hello", voice="en-us").duration > 0.2  # the voice is set again for the next call
+
+
+def test_an_unreadable_audio_input_gives_ffmpegs_words_not_its_errno(tmp_path):
+    from render.video import AudioInputError, audio_duration
+
+    garbage = tmp_path / "garbage.wav"
+    garbage.write_bytes(b"RIFF" + bytes(range(256)) * 50)
+    with pytest.raises(AudioInputError) as info:
+        audio_duration(garbage)
+    assert str(info.value).startswith(f"{garbage}: cannot open as audio: Invalid data")
+    assert "Errno" not in str(info.value)
