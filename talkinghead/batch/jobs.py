@@ -26,7 +26,7 @@ import json
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path, PurePosixPath
 
 from runtime.errors import InputError
@@ -81,6 +81,8 @@ class Job:
         eSpeak NG voice of a ``text`` job.
     rate : int
         Words per minute of a ``text`` job.
+    jobs_file : str
+        The jobs file it came from, for messages (not part of the input hash).
     """
 
     line: int
@@ -95,6 +97,12 @@ class Job:
     samples: int = 4
     voice: str = "en-us"
     rate: int = 175
+    jobs_file: str = ""
+
+    @property
+    def where(self):
+        """``JOBS: line N``, how messages about this job begin."""
+        return f"{self.jobs_file}: line {self.line}" if self.jobs_file else f"line {self.line}"
 
     @property
     def is_video(self):
@@ -166,7 +174,7 @@ def read_jobs(path):
         try:
             if isinstance(record, _JobError):
                 raise record
-            job = _job(line, record, base)
+            job = replace(_job(line, record, base), jobs_file=str(path))
             if job.output in owners:
                 raise _JobError(f"output: {job.output!r} is also the output of the job on line {owners[job.output]}")
             clash = None if job.is_video else patterns.get(_pattern_key(job.output))

@@ -46,6 +46,26 @@ def describe_error(error):
     return text if is_user_error(error) else f"{type(error).__name__}: {text}"
 
 
+def job_error(job, error):
+    """:func:`describe_error` in the words of a jobs file: the job's line and field, batch's advice.
+
+    The renderers and eSpeak NG speak of the CLI's options (``--voice``, ``--max-frames``); in a
+    batch the same values come from a line of the jobs file, and batch has no ``--max-frames``.
+    """
+    from runtime.limits import FrameLimitError
+    from speech.errors import TextError, VoiceError
+
+    text = describe_error(error)
+    if isinstance(error, FrameLimitError):
+        text = text.replace("(--max-frames raises it)", "(a batch job's limit: lower its fps or split the job)")
+        return f"{job.where}: fps {job.fps:g}: {text}"
+    if isinstance(error, VoiceError):
+        return f"{job.where}: {text.replace('--voice ', 'voice ').replace('--rate', 'rate')}"
+    if isinstance(error, TextError) and job.driver == "text":
+        return f"{job.where}: text: {text}"
+    return text
+
+
 def _driver(job, package, mouth, scratch):
     """What a job plays: ``(track, duration or None, audio path or None)``.
 
@@ -195,7 +215,7 @@ class WorkerState:
                         duration=duration, quiet=True, progress=progress,
                     )
             except Exception as error:  # noqa: BLE001 - one failed job is recorded, the batch goes on
-                failure = describe_error(error)
+                failure = job_error(job, error)
             else:
                 failure = None
         renames = {**(renames or {}), str(stage): str(outdir)}

@@ -171,3 +171,22 @@ def test_ray_at_an_address_where_nothing_listens_fails_at_once():
         with pytest.raises(ClusterError, match=rf"--ray {address}: cannot connect to a Ray cluster \(Connection "
                                                rf"refused at 127.0.0.1:{port}\)"):
             _check_reachable(address)
+
+
+def test_a_jobs_errors_at_render_time_name_its_line_and_give_batchs_advice(folder):
+    from runtime.limits import FrameLimitError
+    from speech.errors import TextError, VoiceError
+    from talkinghead.batch.worker import job_error
+
+    path = jsonl(folder, {"output": "a.mp4", "fps": 1e9}, {"text": "hi", "voice": "xx", "output": "b.mp4"},
+                 {"text": "?!", "output": "c.mp4"})
+    fast, voiced, spoken = read_jobs(path).jobs
+    limit = FrameLimitError("duration 0.4 s at 1e+09 fps is 400,000,001 frames, over the limit of 1,000,000 "
+                            "(--max-frames raises it)")
+    assert job_error(fast, limit) == (f"{path}: line 1: fps 1e+09: duration 0.4 s at 1e+09 fps is 400,000,001 "
+                                      f"frames, over the limit of 1,000,000 (a batch job's limit: lower its fps or "
+                                      f"split the job)")
+    assert job_error(voiced, VoiceError("--voice 'xx': eSpeak NG has no such voice")) == (
+        f"{path}: line 2: voice 'xx': eSpeak NG has no such voice")
+    assert job_error(spoken, TextError("text '?!': no speakable words")) == (
+        f"{path}: line 3: text: text '?!': no speakable words")
