@@ -178,8 +178,10 @@ def test_a_jobs_errors_at_render_time_name_its_line_and_give_batchs_advice(folde
     from speech.errors import TextError, VoiceError
     from talkinghead.batch.worker import job_error
 
-    path = jsonl(folder, {"output": "a.mp4", "fps": 1e9}, {"text": "hi", "voice": "xx", "output": "b.mp4"},
-                 {"text": "?!", "output": "c.mp4"})
+    path = folder / "jobs.jsonl"
+    path.write_text("".join(json.dumps({"package": "spk.cpkg", **r}) + "\n" for r in (
+        {"track": "a.csv", "output": "a.mp4", "fps": 1e9}, {"text": "hi", "voice": "xx", "output": "b.mp4"},
+        {"text": "?!", "output": "c.mp4"})))
     fast, voiced, spoken = read_jobs(path).jobs
     limit = FrameLimitError("duration 0.4 s at 1e+09 fps is 400,000,001 frames, over the limit of 1,000,000 "
                             "(--max-frames raises it)")
