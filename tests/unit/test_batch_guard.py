@@ -192,3 +192,13 @@ def test_a_jobs_errors_at_render_time_name_its_line_and_give_batchs_advice(folde
         f"{path}: line 2: voice 'xx': eSpeak NG has no such voice")
     assert job_error(spoken, TextError("text '?!': no speakable words")) == (
         f"{path}: line 3: text: text '?!': no speakable words")
+
+
+def test_an_output_folder_that_is_a_file_is_refused_in_words(folder):
+    from talkinghead.batch.run import BatchOutputError, run_batch
+
+    afile = folder / "notes.txt"
+    afile.write_text("mine")
+    with pytest.raises(BatchOutputError, match=rf"^-o {afile}: expected an output folder, found a file$"):
+        run_batch(jsonl(folder, {"output": "a.mp4"}), afile)
+    assert afile.read_text() == "mine"
