@@ -360,7 +360,7 @@ def segments_track(segments, *, fps=25.0, package=None, names=PARAMETER_NAMES, m
     names : sequence of str
         The track's parameters.
     max_frames : int, optional
-        Refuse a track of more samples (:func:`runtime.timeline.frame_times`).
+        Refuse a track of more samples (:func:`runtime.tracks.timeline.frame_times`).
     progress : callable, optional
         ``progress(done, total)`` in frames as the coarticulation goes (a CLI's progress bar;
         runtime draws none itself).

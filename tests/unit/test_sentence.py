@@ -91,7 +91,7 @@ def _full_coarticulation(segments, t, visemes=None):
 
 def _random_speech(seconds, seed=0):
     """Timed viseme segments of random phones, with a few pauses, about ``seconds`` long."""
-    from runtime.phonemes import ARPABET_VISEMES, phone_segments
+    from runtime.lipsync.phonemes import ARPABET_VISEMES, phone_segments
 
     rng = np.random.default_rng(seed)
     phones, t, names = [], 0.0, sorted(ARPABET_VISEMES)
@@ -103,9 +103,9 @@ def _random_speech(seconds, seed=0):
 
 
 def test_windowed_coarticulation_equals_the_full_sum():
-    from runtime.phonemes import VISEME_TABLE
+    from runtime.lipsync.phonemes import VISEME_TABLE
     from runtime.lipsync.coarticulation import coarticulate
-    from runtime.timeline import frame_times
+    from runtime.tracks.timeline import frame_times
 
     demo_segments = sentence_segments("demo")
     t = frame_times(demo_segments[-1].end, 25.0)
@@ -120,9 +120,9 @@ def test_windowed_coarticulation_equals_the_full_sum():
 def test_coarticulation_memory_does_not_grow_with_frames_times_segments():
     import tracemalloc
 
-    from runtime.phonemes import VISEME_TABLE
+    from runtime.lipsync.phonemes import VISEME_TABLE
     from runtime.lipsync.coarticulation import coarticulate
-    from runtime.timeline import frame_times
+    from runtime.tracks.timeline import frame_times
 
     # Two minutes at 25 fps: the full frames x segments x parameters array alone is ~170 MB.
     segments = _random_speech(120.0, seed=1)
