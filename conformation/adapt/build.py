@@ -44,15 +44,19 @@ class Adapted:
 
 def _chin_jaw(mean, basis, landmarks, names, inside):
     """The jaw's rotation fitted to the adapted chin's motion along jaw_open (as the builder fits
-    its jaw and chin fleshpoints), or None when the package has no jaw_open or no chin landmarks."""
+    its jaw and chin fleshpoints), or None without jaw_open or the mouth's landmarks."""
+    from conformation.organs.fitting import OrganFitError, mouth_of
     from conformation.organs.jaw import estimate_jaw
 
-    need = ("stomion_lower", "cheilion_l", "cheilion_r")
-    if "jaw_open" not in names or any(n not in landmarks for n in need):
+    if "jaw_open" not in names:
         return None
-    width = float(np.linalg.norm(mean[landmarks["cheilion_l"]] - mean[landmarks["cheilion_r"]]))
-    d = mean - mean[landmarks["stomion_lower"]]
-    chin = ~inside & (d[:, 1] < -0.2 * width) & (np.abs(d[:, 0]) < 0.6 * width) & (d[:, 2] > -0.8 * width)
+    try:
+        mouth = mouth_of(mean, landmarks)
+    except OrganFitError:
+        return None
+    d = mean - mouth.stomion
+    chin = (~inside & (d[:, 1] < -0.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
+            & (d[:, 2] > -0.8 * mouth.width))
     if chin.sum() < 4:
         return None
     advance = basis[names.index("jaw_advance")][chin] if "jaw_advance" in names else None
@@ -120,7 +124,8 @@ def _organs(package, transfer, head, names, occlusion, inside, where, notes):
     jaw = _chin_jaw(transfer.mean, transfer.basis, head.landmarks, names, inside)
     built, report = [], None
     if jaw is None:
-        notes.append("no builder organs: the speaker has no jaw_open or the head no mouth landmarks")
+        notes.append("no builder organs: the speaker has no jaw_open, or the head no mouth landmarks (cheilions and "
+                     "stomia or labralia) or chin")
     else:
         try:
             result = build_organs(FaceModel.of(package), jaw, occlusion=occlusion, where=where)
@@ -131,8 +136,7 @@ def _organs(package, transfer, head, names, occlusion, inside, where, notes):
     if jaw is not None:
         hi = next((p.max for p in package.parameters if p.name == "jaw_open"), 3.0)
         motion = jaw_motion(jaw, names, occlusion=float(occlusion[names.index("jaw_open")]), upper=hi)
-    mouth_y = float(np.mean([head.vertices[head.landmarks[n], 1] for n in ("stomion_upper", "stomion_lower")
-                             if n in head.landmarks] or [head.vertices[:, 1].mean()]))
+    mouth_y = float(head.vertices[head.landmarks["cheilion_l"], 1]) if "cheilion_l" in head.landmarks else 0.0
     side, own_teeth = _side_organs(head, motion, mouth_y, {o.name for o in built})
     if own_teeth:
         built = [o for o in built if o.name not in ("upper_teeth", "lower_teeth", "upper_gums", "lower_gums")]
@@ -140,7 +144,7 @@ def _organs(package, transfer, head, names, occlusion, inside, where, notes):
     return built + side, report, (None if jaw is None else jaw.to_dict())
 
 
-def adapt_package(speaker, head, *, speaker_path=None, organs=True, where="head"):
+def adapt_package(speaker, head, *, speaker_path=None, organs=True, scale=True, where="head"):
     """The speaker adapted onto the head (module docstring).
 
     Parameters
@@ -149,6 +153,7 @@ def adapt_package(speaker, head, *, speaker_path=None, organs=True, where="head"
     head : conformation.adapt.head.Head
     speaker_path : str, optional, for provenance
     organs : bool, fit the speech organs to the new mouth
+    scale : bool, scale the motion to the head's anatomy (MW, MNS; see :mod:`.transfer`)
     where : str, the head's file, named in errors
 
     Returns
@@ -161,7 +166,7 @@ def adapt_package(speaker, head, *, speaker_path=None, organs=True, where="head"
 
     t0 = time.perf_counter()
     names = list(speaker.parameter_names)
-    transfer = transfer_articulation(speaker, head.vertices, head.faces, head.landmarks, where=where)
+    transfer = transfer_articulation(speaker, head.vertices, head.faces, head.landmarks, scale=scale, where=where)
     occlusion = np.asarray(transfer.summary["neutral_alpha"], dtype=np.float64)
     uv = head.uv
     if uv is None:

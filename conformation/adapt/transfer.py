@@ -122,16 +122,19 @@ def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmar
 
 def mouth_inside(vertices, landmarks):
     """Vertices (bool, (V,)) behind the lips inside the mouth: deeper than 6 mm behind the
-    stomia, within 0.6 mouth widths of them sideways, 0.45 up and down and 1.2 back."""
+    stomion, within 0.6 mouth widths of it sideways, 0.45 up and down and 1.2 back (the mouth as
+    the organ builder reads it from the landmarks, :func:`conformation.organs.fitting.mouth_of`;
+    none without its landmarks)."""
+    from conformation.organs.fitting import OrganFitError, mouth_of
+
     v = np.asarray(vertices, dtype=np.float64)
-    need = ("stomion_upper", "stomion_lower", "cheilion_l", "cheilion_r")
-    if any(n not in landmarks for n in need):
+    try:
+        mouth = mouth_of(v, landmarks)
+    except OrganFitError:
         return np.zeros(len(v), bool)
-    centre = 0.5 * (v[landmarks["stomion_upper"]] + v[landmarks["stomion_lower"]])
-    width = float(np.linalg.norm(v[landmarks["cheilion_l"]] - v[landmarks["cheilion_r"]]))
-    d = v - centre
-    return ((d[:, 2] < -6.0) & (d[:, 2] > -1.2 * width) & (np.abs(d[:, 0]) < 0.6 * width)
-            & (np.abs(d[:, 1]) < 0.45 * width))
+    d = v - mouth.stomion
+    return ((d[:, 2] < -6.0) & (d[:, 2] > -1.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
+            & (np.abs(d[:, 1]) < 0.45 * mouth.width))
 
 
 def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_alpha=None, levels=LEVELS,
@@ -196,7 +199,11 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
 
 
 def copied_columns(speaker, transfer):
-    """The untransferred baseline: each head vertex takes the speaker's column at its place as it
-    is (the speaker's frame and millimetres, no turn, no anatomy scale). (P, V, 3) float64."""
-    return place(np.asarray(speaker.basis, dtype=np.float64), np.asarray(speaker.faces), transfer.triangles,
-                 transfer.barycentric)
+    """The untransferred baseline: each head vertex takes the speaker's column at its nearest
+    place once the landmark similarity has placed it (no lattice, no lip sides, no mouth inside),
+    as it is (the speaker's frame and millimetres, no turn, no anatomy scale). (P, V, 3) float64."""
+    basis = np.asarray(speaker.basis, dtype=np.float64)
+    alpha = np.asarray(transfer.summary["neutral_alpha"], dtype=np.float64)
+    face = np.asarray(speaker.mean, dtype=np.float64) + np.einsum("p,pvc->vc", alpha, basis)
+    tri, bary, _ = locate(face, np.asarray(speaker.faces), transfer.registration.placed)
+    return place(basis, np.asarray(speaker.faces), tri, bary)

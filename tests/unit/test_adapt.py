@@ -1,0 +1,113 @@
+"""`adapt`: a phantom speaker carried onto phantom heads (known answers), the CLI and its bad inputs."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conformation.adapt.evaluation import phantom_onto_phantom
+from conformation.adapt.head import AdaptError, load_head
+from talkinghead.cli import main
+
+
+@pytest.fixture(scope="module")
+def onto_itself():
+    return phantom_onto_phantom(1, 1)
+
+
+@pytest.fixture(scope="module")
+def onto_another():
+    return phantom_onto_phantom(0, 3)
+
+
+def test_a_speaker_adapted_onto_its_own_head_moves_as_it_does(onto_itself):
+    # Same mesh, same landmarks: the registration is the identity and the columns are the speaker's.
+    r = onto_itself
+    assert r["result"].summary["transfer"]["anatomy_scale"]["lateral"] == pytest.approx(1.0, abs=1e-6)
+    assert r["moving"]["adapted"]["mean_mm"] < 0.12 and r["moving"]["still"]["mean_mm"] > 1.5
+
+
+def test_another_seed_s_head_follows_its_own_articulation(onto_another):
+    r = onto_another
+    m = r["moving"]
+    # Measured 0.18 / 0.9 mm against a still head's 1.9 / 4.7 (benchmarks/adapt.py).
+    assert m["adapted"]["mean_mm"] < 0.3 and m["adapted"]["p95_mm"] < 1.3
+    assert m["adapted"]["mean_mm"] < 0.2 * m["still"]["mean_mm"]
+    assert m["per_parameter"]["jaw_open"] < 0.8
+
+
+def test_the_package_is_the_head_and_keeps_the_speaker_s_parameters(onto_another):
+    from conformation.phantom.head import make_phantom, phantom_package
+
+    pkg = onto_another["result"].package
+    head = make_phantom(3, texture_size=64)
+    speaker = phantom_package(0, texture_size=64, organs=False)
+    neutral = np.asarray(onto_another["result"].summary["neutral_alpha"])
+    np.testing.assert_allclose(pkg.articulate(neutral), head.neutral, atol=1e-3)      # the head, in order
+    np.testing.assert_array_equal(pkg.faces, head.faces)
+    assert [(p.name, p.min, p.max, p.sd) for p in pkg.parameters] == [(p.name, p.min, p.max, p.sd)
+                                                                     for p in speaker.parameters]
+    assert {"2.1", "8.3", "8.4", "9.15"} <= set(pkg.fdp) and pkg.fapu["MW"] > 0
+    assert pkg.provenance["adapted_from"]["speaker"] == "phantom-0"
+
+
+def _write_head(tmp_path, phantom, name="head.obj"):
+    import trimesh
+
+    path = tmp_path / name
+    trimesh.Trimesh(phantom.neutral, phantom.faces, process=False).export(str(path))
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps({"landmarks": {k: int(v) for k, v in phantom.landmarks.items()}}))
+    return path, marks
+
+
+def test_talkinghead_adapt_writes_a_package_with_organs_and_a_report(tmp_path, capsys):
+    from conformation.phantom.head import make_phantom, phantom_package
+    from runtime.package import load_package, save_package
+
+    save_package(phantom_package(2, texture_size=64), tmp_path / "speaker.cpkg")
+    head, marks = _write_head(tmp_path, make_phantom(4, texture_size=64))
+    out = tmp_path / "new.cpkg"
+    argv = ["adapt", str(tmp_path / "speaker.cpkg"), str(head), "--landmarks", str(marks), "-o", str(out),
+            "--report", str(tmp_path / "r.html")]
+    assert main(argv) == 0
+    assert "wrote" in capsys.readouterr().out
+    pkg = load_package(out)
+    assert pkg.n_vertices == len(make_phantom(4, texture_size=16).neutral)
+    assert {"lower_teeth", "tongue", "mouth_cavity"} <= {o.name for o in pkg.organs}
+    assert (tmp_path / "r.html").read_text().count("<img") == 4 + 2 * 2 * pkg.n_parameters
+
+
+def test_bad_heads_are_one_line_errors(tmp_path, capsys):
+    import trimesh
+
+    from conformation.phantom.head import make_phantom
+
+    phantom = make_phantom(1, texture_size=16)
+    head, marks = _write_head(tmp_path, phantom)
+    cloud = tmp_path / "cloud.ply"
+    trimesh.PointCloud(phantom.neutral).export(str(cloud))
+    with pytest.raises(AdaptError, match=r"cloud\.ply: mesh 'cloud': expected a surface of triangles, found "
+                                         r"\d+ vertices and no faces$"):
+        load_head(cloud, marks)
+    missing = tmp_path / "missing.json"
+    missing.write_text(json.dumps({"landmarks": {"pogonion": 99999, "nasion": 3}}))
+    with pytest.raises(AdaptError, match=rf"missing\.json: landmark 'pogonion': expected a vertex of head\.obj "
+                                         rf"\(0 to {len(phantom.neutral) - 1}\), found 99999$"):
+        load_head(head, missing)
+    # Landmarks picked on the head in metres, the head exported in mm.
+    stated = json.loads(marks.read_text())
+    stated["positions"] = {k: (phantom.neutral[v] / 1000).tolist() for k, v in stated["landmarks"].items()}
+    scaled = tmp_path / "scaled.json"
+    scaled.write_text(json.dumps(stated))
+    with pytest.raises(AdaptError, match=r"scaled\.json: positions: expected the landmarks where head\.obj has them, "
+                                         r"found the head 1000 times their size"):
+        load_head(head, scaled)
+    points = tmp_path / "points.json"
+    points.write_text(json.dumps({k: (phantom.neutral[v] / 1000).tolist() for k, v in phantom.landmarks.items()}))
+    with pytest.raises(AdaptError, match=r"points\.json: landmark '\w+': expected a point on head\.obj"):
+        load_head(head, points)
+    # Through the command: one line, exit 2.
+    assert main(["adapt", str(head), str(cloud), "--landmarks", str(marks), "-o", str(tmp_path / "x.cpkg")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and not (tmp_path / "x.cpkg").exists()
