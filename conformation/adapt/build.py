@@ -9,7 +9,7 @@
 - FDP points and FAPUs from the head's own landmarks (:func:`conformation.speaker.fdp.speaker_mpeg4`);
 - the speech organs fitted to the new mouth by the organ builder
   (:func:`conformation.organs.build.build_organs`) on the jaw that the adapted chin's motion
-  shows (:func:`conformation.organs.jaw.estimate_jaw`); the meshes the head's file has beside the
+  shows (:func:`conformation.adapt.transfer.chin_jaw`); the meshes the head's file has beside the
   head kept as organs where they are (fixed to the skull; a teeth mesh's parts below the mouth
   move with the jaw, and then stand in for the builder's teeth and gums; a single connected teeth
   mesh is split at its middle height);
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from conformation.adapt.transfer import mouth_inside, transfer_articulation
+from conformation.adapt.transfer import transfer_articulation
 
 __all__ = ["ADAPTER", "Adapted", "adapt_package"]
 
@@ -40,27 +40,6 @@ class Adapted:
     package: object
     transfer: object
     summary: dict
-
-
-def _chin_jaw(mean, basis, landmarks, names, inside):
-    """The jaw's rotation fitted to the adapted chin's motion along jaw_open (as the builder fits
-    its jaw and chin fleshpoints), or None without jaw_open or the mouth's landmarks."""
-    from conformation.organs.fitting import OrganFitError, mouth_of
-    from conformation.organs.jaw import estimate_jaw
-
-    if "jaw_open" not in names:
-        return None
-    try:
-        mouth = mouth_of(mean, landmarks)
-    except OrganFitError:
-        return None
-    d = mean - mouth.stomion
-    chin = (~inside & (d[:, 1] < -0.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
-            & (d[:, 2] > -0.8 * mouth.width))
-    if chin.sum() < 4:
-        return None
-    advance = basis[names.index("jaw_advance")][chin] if "jaw_advance" in names else None
-    return estimate_jaw(mean[chin], basis[names.index("jaw_open")][chin], advance)
 
 
 def _organ_name(name, taken):
@@ -115,13 +94,13 @@ def _side_organs(head, jaw_motion_, mouth_y, taken):
     return organs, own_teeth
 
 
-def _organs(package, transfer, head, names, occlusion, inside, where, notes):
+def _organs(package, transfer, head, names, occlusion, where, notes):
     """The builder's organs for the new mouth, and the head file's own meshes (module docstring)."""
     from conformation.organs.build import FaceModel, build_organs
     from conformation.organs.fitting import OrganFitError
     from conformation.organs.jaw import jaw_motion
 
-    jaw = _chin_jaw(transfer.mean, transfer.basis, head.landmarks, names, inside)
+    jaw = transfer.jaw
     built, report = [], None
     if jaw is None:
         notes.append("no builder organs: the speaker has no jaw_open, or the head no mouth landmarks (cheilions and "
@@ -191,8 +170,7 @@ def adapt_package(speaker, head, *, speaker_path=None, organs=True, scale=True, 
         fdp=fdp, fapu=fapu)
     organ_report, jaw = None, None
     if organs:
-        inside = mouth_inside(head.vertices, head.landmarks)
-        package.organs, organ_report, jaw = _organs(package, transfer, head, names, occlusion, inside, where, notes)
+        package.organs, organ_report, jaw = _organs(package, transfer, head, names, occlusion, where, notes)
     summary = {
         "adapter": ADAPTER, "version": __version__,
         "adapted_from": {"package": None if speaker_path is None else str(speaker_path), "speaker": speaker.speaker,

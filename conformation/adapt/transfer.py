@@ -15,8 +15,11 @@ neutral pose) and a head (vertices in mm, faces, landmarks) and gives the head i
    method normalises by: lateral motion by the ratio of mouth widths (FAPU MW), vertical and
    forward motion by the ratio of mouth-nose separations (FAPU MNS);
 4. the head's own mouth inside (the vertices behind its lips, which no place on the speaker's
-   outer face stands for: the speaker's own mouth inside was replaced by organs) takes the smooth
-   extension of the face's motion around it (:func:`conformation.registration.extend_displacements`' energy);
+   outer face stands for: the speaker's own mouth inside was replaced by organs) moves with the
+   jaw below the slit (the rotation the transferred chin shows, fitted as the organ builder fits
+   a jaw) and stays above it; then the columns are smoothed over the head's surface (a bending
+   energy, :class:`conformation.registration.FrameDeformer`), so the lips' and the inside's
+   motions meet without a seam;
 5. the head's own vertices are its neutral face: ``M = head - A alpha_neutral``, so the package at
    the speaker's neutral alpha is the head exactly and one alpha is the same gesture on both.
 """
@@ -33,8 +36,9 @@ __all__ = ["Transfer", "anatomy_scale", "copied_columns", "mouth_inside", "trans
 
 #: Lattice levels of the registration onto the speaker's neutral face.
 LEVELS = 3
-#: Bending and rest weights of the mouth inside's extension (the builder's frame deformer's).
-EXTEND_MU, EXTEND_EPS = 3e-3, 3e-4
+#: Bending weight of the smoothing of the transferred columns (relative to keeping them; the
+#: uniform-in-mean-edge cotangent Laplacian of :class:`conformation.registration.FrameDeformer`).
+SMOOTH_MU = 1.0
 
 
 @dataclass
@@ -49,6 +53,7 @@ class Transfer:
     scale : (3,) float64, the anatomy factors (lateral, vertical, forward) applied to the motion
     rotation : (3, 3) float64, the speaker frame to the head frame
     registration : conformation.registration.Registration
+    jaw : conformation.organs.jaw.JawEstimate or None, the jaw the adapted chin's motion shows
     summary : dict, for provenance
     """
 
@@ -59,6 +64,7 @@ class Transfer:
     scale: np.ndarray
     rotation: np.ndarray
     registration: object
+    jaw: object = None
     summary: dict = field(default_factory=dict)
 
 
@@ -91,14 +97,15 @@ def anatomy_scale(speaker_face, speaker_faces, speaker_landmarks, head, head_fac
 
 
 def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmarks, speaker_landmarks):
-    """Places of the registered head on the speaker, each lip's vertices on the same lip."""
+    """Places of the registered head on the speaker, each lip's vertices on the same lip; and the
+    head's lip side per vertex (+1 upper, -1 lower, 0 neither; None without a lip contour)."""
     from conformation.speaker.lips import generic_lip_contour, lip_sides
 
     tri, bary, dist = reg.triangles.copy(), reg.barycentric.copy(), reg.residual.copy()
     head_contour = generic_lip_contour(reg.vertices, head_faces, head_landmarks)
     speaker_contour = generic_lip_contour(speaker_face, speaker_faces, speaker_landmarks)
     if head_contour is None or speaker_contour is None:
-        return tri, bary, dist, {"lip_sides": "not used: a face without a closed inner lip contour"}
+        return tri, bary, dist, None, {"lip_sides": "not used: a face without a closed inner lip contour"}
     head_side = lip_sides(reg.vertices, head_faces, head_contour)
     speaker_side = lip_sides(speaker_face, speaker_faces, speaker_contour)
     face_side = speaker_side[np.asarray(speaker_faces)]
@@ -116,15 +123,17 @@ def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmar
         new_tri = allowed[t]
         moved += int((new_tri != tri[mine]).sum())
         tri[mine], bary[mine], dist[mine] = new_tri, b, d
-    return tri, bary, dist, {"lip_sides": "upper and lower lip vertices placed on their own lip",
-                             "places_moved_to_their_lip": moved}
+    return tri, bary, dist, head_side, {"lip_sides": "upper and lower lip vertices placed on their own lip",
+                                        "places_moved_to_their_lip": moved}
 
 
-def mouth_inside(vertices, landmarks):
-    """Vertices (bool, (V,)) behind the lips inside the mouth: deeper than 6 mm behind the
-    stomion, within 0.6 mouth widths of it sideways, 0.45 up and down and 1.2 back (the mouth as
-    the organ builder reads it from the landmarks, :func:`conformation.organs.fitting.mouth_of`;
-    none without its landmarks)."""
+def mouth_inside(vertices, faces, landmarks):
+    """Vertices (bool, (V,)) of the mouth's inside: behind an inner surface of the head on their
+    line forward (:func:`conformation.organs.clearance.column_clearance`; the cheeks and lips'
+    outer skin have none), deeper than 3 mm behind the stomion, within 0.6 mouth widths of it
+    sideways, 0.45 up and down and 1.2 back. The mouth as the organ builder reads it from the
+    landmarks (:func:`conformation.organs.fitting.mouth_of`); none without its landmarks."""
+    from conformation.organs.clearance import column_clearance
     from conformation.organs.fitting import OrganFitError, mouth_of
 
     v = np.asarray(vertices, dtype=np.float64)
@@ -133,8 +142,12 @@ def mouth_inside(vertices, landmarks):
     except OrganFitError:
         return np.zeros(len(v), bool)
     d = v - mouth.stomion
-    return ((d[:, 2] < -6.0) & (d[:, 2] > -1.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
-            & (np.abs(d[:, 1]) < 0.45 * mouth.width))
+    box = ((d[:, 2] < -3.0) & (d[:, 2] > -1.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
+           & (np.abs(d[:, 1]) < 0.45 * mouth.width))
+    out = np.zeros(len(v), bool)
+    if box.any():
+        out[box] = np.isfinite(column_clearance(v[box], v, faces, z_min=mouth.stomion[2] - 1.2 * mouth.width))
+    return out
 
 
 def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_alpha=None, levels=LEVELS,
@@ -167,9 +180,10 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
     reg = register((head, head_faces), (face_s, faces_s), (head_landmarks, speaker.landmarks), levels=levels,
                    where=where)
     if lip_sides:
-        tri, bary, dist, lips = _lip_aware_places(reg, head_faces, face_s, faces_s, head_landmarks, speaker.landmarks)
+        tri, bary, dist, side, lips = _lip_aware_places(reg, head_faces, face_s, faces_s, head_landmarks,
+                                                        speaker.landmarks)
     else:
-        tri, bary, dist, lips = reg.triangles, reg.barycentric, reg.residual, {"lip_sides": "not used"}
+        tri, bary, dist, side, lips = reg.triangles, reg.barycentric, reg.residual, None, {"lip_sides": "not used"}
     columns = place(basis_s, faces_s, tri, bary)                          # (P, V, 3), speaker frame and mm
     linear = reg.similarity[:3, :3] / reg.scale
     rotation = linear.T                                                   # speaker frame -> head frame
@@ -177,15 +191,14 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
                         if scale else (np.ones(3), {"ratios": "not applied"}))
     # Scaled along the speaker's face axes (x lateral, y up, z forward), then turned into the head's.
     basis = np.einsum("ij,pvj->pvi", rotation, columns * factors)
-    inside = mouth_inside(head, head_landmarks)
-    used = np.zeros(len(head), bool)
-    used[np.asarray(head_faces).ravel()] = True
-    if (inside & used).any() and (~inside & used).any():
-        # One factorisation for every column (extend_displacements' energy, all columns at once).
-        known = np.flatnonzero(~inside & used)
-        tri_k, bary_k = vertex_locations(head_faces, known)
-        deformer = FrameDeformer(head, head_faces, tri_k, bary_k, mu=EXTEND_MU, eps=EXTEND_EPS)
-        basis = deformer.displacements(basis[:, known])
+    names = list(speaker.parameter_names)
+    inside = mouth_inside(head, head_faces, head_landmarks)
+    jaw = chin_jaw(head, basis, head_landmarks, names, inside)
+    if inside.any() and jaw is not None:
+        lower = inside & ((side < 0) if side is not None else (head[:, 1] < head[head_landmarks["cheilion_l"], 1]))
+        basis[:, inside] = 0.0
+        basis[:, lower] = jaw_columns(jaw, names, head[lower])
+    basis = _smoothed(head, head_faces, basis)
     mean = head - np.einsum("p,pvc->vc", neutral_alpha, basis)
     summary = {"registration": reg.summary(), "places_on_speaker_mm": {"mean": float(dist.mean()),
                                                                         "p95": float(np.percentile(dist, 95)),
@@ -193,9 +206,56 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
                "anatomy_scale": {"lateral": float(factors[0]), "vertical": float(factors[1]),
                                  "forward": float(factors[2]), **anatomy},
                "neutral_alpha": neutral_alpha.tolist(), "levels": levels, "mouth_inside_vertices": int(inside.sum()),
-               **lips}
+               "smoothing_mu": SMOOTH_MU, "jaw": None if jaw is None else jaw.to_dict(), **lips}
     return Transfer(mean=mean, basis=basis, triangles=tri, barycentric=bary, scale=factors, rotation=rotation,
-                    registration=reg, summary=summary)
+                    registration=reg, jaw=jaw, summary=summary)
+
+
+def chin_jaw(head, basis, landmarks, names, inside):
+    """The jaw's rotation fitted to the transferred chin's motion along jaw_open (as the builder
+    fits its jaw and chin fleshpoints, :func:`conformation.organs.jaw.estimate_jaw`), or None
+    without jaw_open or the mouth's landmarks."""
+    from conformation.organs.fitting import OrganFitError, mouth_of
+    from conformation.organs.jaw import estimate_jaw
+
+    if "jaw_open" not in names:
+        return None
+    try:
+        mouth = mouth_of(head, landmarks)
+    except OrganFitError:
+        return None
+    d = head - mouth.stomion
+    chin = (~inside & (d[:, 1] < -0.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
+            & (d[:, 2] > -0.8 * mouth.width))
+    if chin.sum() < 4:
+        return None
+    advance = basis[names.index("jaw_advance")][chin] if "jaw_advance" in names else None
+    try:
+        return estimate_jaw(head[chin], basis[names.index("jaw_open")][chin], advance)
+    except OrganFitError:
+        return None
+
+
+def jaw_columns(jaw, names, points):
+    """(P, N, 3) mm per SD: points moving rigidly with the jaw (jaw_open's rotation, linearised,
+    and jaw_advance's translation; the other parameters do not move them)."""
+    out = np.zeros((len(names), len(points), 3))
+    rate = np.deg2rad(jaw.degrees_per_sd) * np.asarray(jaw.axis, dtype=np.float64)
+    out[names.index("jaw_open")] = np.cross(rate, np.asarray(points, dtype=np.float64) - jaw.pivot)
+    if "jaw_advance" in names:
+        out[names.index("jaw_advance")] = jaw.advance_mm_per_sd
+    return out
+
+
+def _smoothed(head, faces, basis):
+    """The columns smoothed over the head's surface: the field nearest them with the bending
+    energy ``SMOOTH_MU |L u|^2`` (one factorisation for all columns)."""
+    used = np.unique(np.asarray(faces).ravel())
+    tri, bary = vertex_locations(faces, used)
+    deformer = FrameDeformer(head, faces, tri, bary, mu=SMOOTH_MU, eps=1e-6)
+    out = basis.copy()
+    out[:, used] = deformer.displacements(basis[:, used])[:, used]
+    return out
 
 
 def copied_columns(speaker, transfer):
