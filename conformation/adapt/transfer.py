@@ -38,7 +38,10 @@ __all__ = ["Transfer", "anatomy_scale", "copied_columns", "mouth_inside", "trans
 LEVELS = 3
 #: Bending weight of the smoothing of the transferred columns (relative to keeping them; the
 #: uniform-in-mean-edge cotangent Laplacian of :class:`conformation.registration.FrameDeformer`).
-SMOOTH_MU = 1.0
+SMOOTH_MU = 0.1
+#: The mouth's inside starts this many mouth widths behind the stomion (the lips' inner surfaces
+#: in front of it move with the lips).
+DEPTH = 0.25
 
 
 @dataclass
@@ -130,7 +133,7 @@ def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmar
 def mouth_inside(vertices, faces, landmarks):
     """Vertices (bool, (V,)) of the mouth's inside: behind an inner surface of the head on their
     line forward (:func:`conformation.organs.clearance.column_clearance`; the cheeks and lips'
-    outer skin have none), deeper than 3 mm behind the stomion, within 0.6 mouth widths of it
+    outer skin have none), deeper than ``DEPTH`` mouth widths behind the stomion, within 0.6 mouth widths of it
     sideways, 0.45 up and down and 1.2 back. The mouth as the organ builder reads it from the
     landmarks (:func:`conformation.organs.fitting.mouth_of`); none without its landmarks."""
     from conformation.organs.clearance import column_clearance
@@ -142,7 +145,7 @@ def mouth_inside(vertices, faces, landmarks):
     except OrganFitError:
         return np.zeros(len(v), bool)
     d = v - mouth.stomion
-    box = ((d[:, 2] < -3.0) & (d[:, 2] > -1.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
+    box = ((d[:, 2] < -DEPTH * mouth.width) & (d[:, 2] > -1.2 * mouth.width) & (np.abs(d[:, 0]) < 0.6 * mouth.width)
            & (np.abs(d[:, 1]) < 0.45 * mouth.width))
     out = np.zeros(len(v), bool)
     if box.any():
@@ -150,7 +153,7 @@ def mouth_inside(vertices, faces, landmarks):
     return out
 
 
-def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_alpha=None, levels=LEVELS,
+def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_alpha=None, levels=None,
                           lip_sides=True, scale=True, where="head"):
     """The speaker's M and A carried onto a head (module docstring).
 
@@ -161,7 +164,7 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
     head_faces : (F, 3) int
     head_landmarks : dict, name -> head vertex index
     neutral_alpha : (P,) float, the speaker's neutral pose (default: its provenance's, else 0)
-    levels : int, lattice levels of the registration
+    levels : int, lattice levels of the registration (default ``LEVELS``)
     lip_sides : bool, place each lip's vertices on the speaker's same lip
     scale : bool, scale the motion by the anatomy (MW, MNS); False: the speaker's millimetres
     where : str, the head's file, for errors
@@ -170,6 +173,7 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
     -------
     Transfer
     """
+    levels = LEVELS if levels is None else levels
     basis_s = np.asarray(speaker.basis, dtype=np.float64)
     if neutral_alpha is None:
         neutral_alpha = (getattr(speaker, "provenance", None) or {}).get("neutral_alpha", np.zeros(len(basis_s)))
