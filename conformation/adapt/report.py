@@ -47,7 +47,7 @@ def render_figures(adapted, head, *, size=(320, 320), sd=2.0, backend="auto"):
 
 def write_report(adapted, head, path, *, figures=True, backend="auto"):
     """Write the adapt report (one HTML file, pictures embedded), atomically."""
-    from conformation.speaker.report import png_data_uri
+    from conformation.speaker.report import figures_html
     from runtime.atomic import atomic_path
 
     s = adapted.summary
@@ -77,14 +77,7 @@ def write_report(adapted, head, path, *, figures=True, backend="auto"):
     if figures:
         titles = {"before": "The head before (as given, landmarks in blue) and after (adapted, neutral)",
                   "model": "The adapted head at -2 and +2 SD of each parameter"}
-        for section, views in render_figures(adapted, head, backend=backend).items():
-            parts.append(f"<h2>{html.escape(titles[section])}</h2>")
-            for view, shots in views.items():
-                parts.append(f"<h3>{view}</h3><div>")
-                for caption, image in shots:
-                    parts.append(f"<figure><img src='{png_data_uri(image)}' width=240><figcaption>"
-                                 f"{html.escape(caption)}</figcaption></figure>")
-                parts.append("</div>")
+        parts.append(figures_html(render_figures(adapted, head, backend=backend), titles))
     parts.append("<h2>Provenance</h2><pre>" + html.escape(json.dumps(s, indent=1)) + "</pre></body></html>")
     path = Path(path)
     with atomic_path(path) as tmp:

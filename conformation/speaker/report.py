@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["fleshpoint_errors", "png_data_uri", "render_figures", "write_report"]
+__all__ = ["figures_html", "fleshpoint_errors", "render_figures", "write_report"]
 
 
-def png_data_uri(image):
+def _png_data_uri(image):
     """A PNG data URI of an image (through render.images, which writes files only)."""
     import tempfile
 
@@ -90,6 +90,21 @@ def render_figures(result, *, size=(320, 320), sd=2.0, backend="auto"):
     return {"texture": texture, "model": face_shots(package, shots, box, size=size, backend=backend)}
 
 
+def figures_html(sections, titles):
+    """HTML of a report's pictures: per section (titled from ``titles``) and view, each image with
+    its caption (``sections``: section -> view -> list of (caption, (H, W, 3) uint8))."""
+    parts = []
+    for section, views in sections.items():
+        parts.append(f"<h2>{html.escape(titles[section])}</h2>")
+        for view, shots in views.items():
+            parts.append(f"<h3>{view}</h3><div>")
+            for caption, image in shots:
+                parts.append(f"<figure><img src='{_png_data_uri(image)}' width=240><figcaption>"
+                             f"{html.escape(caption)}</figcaption></figure>")
+            parts.append("</div>")
+    return "".join(parts)
+
+
 def _appearance_html(a):
     if not a:
         return ""
@@ -156,14 +171,7 @@ def write_report(result, path, *, figures=True, backend="auto"):
         titles = {"texture": "Texture on the geometry (landmarks in blue)",
                   "model": ("The model at -2 and +2 SD (fleshpoints coloured by their mean error over the build's "
                             "frames: green 0, yellow 1 mm, red 2 mm and more)")}
-        for section, views in render_figures(result, backend=backend).items():
-            parts.append(f"<h2>{html.escape(titles[section])}</h2>")
-            for view, shots in views.items():
-                parts.append(f"<h3>{view}</h3><div>")
-                for caption, image in shots:
-                    parts.append(f"<figure><img src='{png_data_uri(image)}' width=240><figcaption>"
-                                 f"{html.escape(caption)}</figcaption></figure>")
-                parts.append("</div>")
+        parts.append(figures_html(render_figures(result, backend=backend), titles))
     shown = s
     parts.append("<h2>Provenance</h2><pre>" + html.escape(json.dumps(shown, indent=1)) + "</pre></body></html>")
     path = Path(path)

@@ -21,10 +21,26 @@ def onto_another():
 
 
 def test_a_speaker_adapted_onto_its_own_head_moves_as_it_does(onto_itself):
-    # Same mesh, same landmarks: the registration is the identity and the columns are the speaker's.
+    # Same mesh, same landmarks: the registration is the identity and the columns are the speaker's,
+    # but for the mouth's inside, which moves with the fitted jaw by design.
+    from conformation.adapt.evaluation import sweep_alphas
+    from conformation.adapt.transfer import mouth_inside
+    from conformation.phantom.head import make_phantom, phantom_package
+
     r = onto_itself
     assert r["result"].summary["transfer"]["anatomy_scale"]["lateral"] == pytest.approx(1.0, abs=1e-6)
-    assert r["moving"]["adapted"]["mean_mm"] < 0.12 and r["moving"]["still"]["mean_mm"] > 1.5
+    phantom = make_phantom(1, texture_size=16)
+    pkg = r["result"].package
+    alphas = sweep_alphas(pkg.n_parameters)
+    truth = phantom.shape(alphas)
+    outside = ~mouth_inside(phantom.neutral, phantom.faces, phantom.landmarks)
+    moving = (np.linalg.norm(truth - phantom.neutral, axis=-1) > 0.5).any(axis=0) & outside
+    err = np.linalg.norm(pkg.articulate(alphas) - truth, axis=-1)[:, moving]
+    own = np.linalg.norm(phantom_package(1, texture_size=16, organs=False).articulate(alphas) - truth, axis=-1)
+    # The speaker's own linear model misses the true jaw rotation by about 0.1 mm here; the
+    # smoothing and the jaw-driven inside near the lips add under 0.1 mm.
+    assert err.mean() < own[:, moving].mean() + 0.1 and r["moving"]["still"]["mean_mm"] > 1.5
+    assert 0 < (~outside).sum() < 0.1 * len(outside)
 
 
 def test_another_seed_s_head_follows_its_own_articulation(onto_another):

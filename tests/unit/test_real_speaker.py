@@ -167,3 +167,35 @@ def test_the_face_cap_rig_s_head_registers_onto_the_speaker(built, face, landmar
     assert len(r.pairs) == 23 and 900 < r.scale < 1100                 # metres onto mm, about the same head
     assert np.mean(list(r.landmark_errors.values())) < landmark_mm
     assert r.residual.mean() < 1.0 and r.triangles.shape == (len(head.vertices),)
+
+
+def test_the_speaker_adapted_onto_the_face_cap_rig_follows_its_recorded_motion(built, tmp_path):
+    """``adapt`` onto the rig's head, driven by alpha tracked from the session's markers, against the
+    rig driven by its recorded ARKit weights (../shared/tools/adapt_eval.py), in sample."""
+    from conformation.adapt.build import adapt_package
+    from conformation.adapt.head import load_head
+    from runtime.package import save_package
+    from runtime.tracks import write_track
+
+    rig, tool = DATA / "facecap-rig", DATA.parent / "tools" / "adapt_eval.py"
+    if not (rig / "facecap-rig.glb").is_file() or not tool.is_file():
+        pytest.skip(f"{rig} or {tool} is absent (CI provides ../shared)")
+    result, _, mocap, _ = built
+    head = load_head(rig / "facecap-rig.glb", rig / "landmarks.json", mesh="head")
+    adapted = adapt_package(result.package, head)
+    assert adapted.package.n_vertices == len(head.vertices) == 2694
+    assert {"tongue", "mouth_cavity", "head_eye_left", "head_teeth_lower"} <= {o.name for o in adapted.package.organs}
+    save_package(adapted.package, tmp_path / "rig.cpkg")
+    write_track(track_mocap(result.package, mocap, warn=False)[0], tmp_path / "track.csv")
+    out = subprocess.run([sys.executable, str(tool), str(tmp_path / "rig.cpkg"), str(rig / "facecap-rig.glb"),
+                          str(tmp_path / "track.csv"), str(rig / "weights.csv"), str(rig / "weights.csv")],
+                         capture_output=True, text=True)
+    line = out.stdout.strip().splitlines()[-1]
+    words = line.replace("(", " ").replace(")", " ").replace("/", " ").replace(",", " ").split()
+    numbers = [float(w) for w in words if w.replace(".", "", 1).isdigit()]
+    head_mm, mouth_mm, still_head, still_mouth = numbers[0], numbers[1], numbers[-2], numbers[-1]
+    # Measured 3.85 / 5.31 mm against the still face's 5.5 / 7.0 (benchmarks/adapt.py; the goal,
+    # 1.2 / 2.0, is not reached: the rig's eyes, brows and cheeks move by ARKit shapes the
+    # five-parameter speaker has no parameter for).
+    assert head_mm < 4.3 and mouth_mm < 5.8, line
+    assert head_mm < 0.8 * still_head and mouth_mm < 0.85 * still_mouth, line
