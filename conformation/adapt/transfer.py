@@ -34,6 +34,8 @@ from conformation.registration import FrameDeformer, locate, place, register, ve
 
 __all__ = ["Transfer", "anatomy_scale", "copied_columns", "mouth_inside", "transfer_articulation"]
 
+#: A head more than this many times larger or smaller than the speaker (mm) is a unit mistake.
+MAX_SIZE_RATIO = 2.5
 #: Lattice levels of the registration onto the speaker's neutral face.
 LEVELS = 3
 #: Bending weight of the smoothing of the transferred columns (relative to keeping them; the
@@ -183,6 +185,12 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
     head = np.asarray(head, dtype=np.float64)
     reg = register((head, head_faces), (face_s, faces_s), (head_landmarks, speaker.landmarks), levels=levels,
                    where=where)
+    size = 1.0 / reg.scale                                               # head mm per speaker mm
+    if not 1.0 / MAX_SIZE_RATIO <= size <= MAX_SIZE_RATIO:
+        from conformation.adapt.head import AdaptError
+
+        raise AdaptError(f"{where}: expected a head about the speaker's size once its units are mm, found it "
+                         f"{size:.4g} times the speaker's (by the landmarks' similarity): the wrong --units?")
     if lip_sides:
         tri, bary, dist, side, lips = _lip_aware_places(reg, head_faces, face_s, faces_s, head_landmarks,
                                                         speaker.landmarks)

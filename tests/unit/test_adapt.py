@@ -123,6 +123,14 @@ def test_bad_heads_are_one_line_errors(tmp_path, capsys):
     points.write_text(json.dumps({k: (phantom.neutral[v] / 1000).tolist() for k, v in phantom.landmarks.items()}))
     with pytest.raises(AdaptError, match=r"points\.json: landmark '\w+': expected a point on head\.obj"):
         load_head(head, points)
+    # A head in mm read as metres: 1000 times the speaker's size.
+    from conformation.adapt.build import adapt_package
+    from conformation.phantom.head import phantom_package
+
+    with pytest.raises(AdaptError, match=r"head\.obj: expected a head about the speaker's size once its units are mm, "
+                                         r"found it 1?\d\d\d(\.\d+)? times the speaker's .*the wrong --units\?$"):
+        adapt_package(phantom_package(0, texture_size=16, organs=False), load_head(head, marks, units="m"),
+                      where=str(head).rsplit("/", 1)[-1])
     # Through the command: one line, exit 2.
     assert main(["adapt", str(head), str(cloud), "--landmarks", str(marks), "-o", str(tmp_path / "x.cpkg")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
