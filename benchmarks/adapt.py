@@ -31,6 +31,7 @@ from _common import DATA
 from conformation.adapt.build import adapt_package
 from conformation.adapt.evaluation import phantom_onto_phantom
 from conformation.adapt.head import load_head
+from conformation.phantom.head import make_phantom, phantom_package
 
 PAIRS = ((0, 3), (2, 5), (4, 1))
 TOOL = DATA.parent / "tools" / "adapt_eval.py"
@@ -48,8 +49,9 @@ def phantoms():
     totals = []
     for source, target in PAIRS:
         t0 = time.perf_counter()
-        r = phantom_onto_phantom(source, target)
-        plain = phantom_onto_phantom(source, target, scale=False)
+        speaker, head = phantom_package(source, texture_size=64, organs=False), make_phantom(target, texture_size=64)
+        r = phantom_onto_phantom(speaker, head)
+        plain = phantom_onto_phantom(speaker, head, scale=False)
         totals.append((r["moving"]["adapted"]["mean_mm"], r["moving"]["copied"]["mean_mm"]))
         print(f"seed {source} onto seed {target} ({time.perf_counter() - t0:.1f} s):")
         print("  " + _row("moving region", r["moving"]))

@@ -6,5 +6,6 @@ user's head file: one mesh, its units, texture, landmarks and the meshes beside 
 its places, turned and scaled to the head's anatomy), :mod:`.build` (the new package: the head
 as its face, FDP points and FAPUs from its landmarks, the organs fitted to its mouth, the
 speaker's parameters, provenance) and :mod:`.report` (the HTML report: before and after, and
-the adapted head at +-2 SD per parameter).
+the adapted head at +-2 SD per parameter); :mod:`.evaluation` measures it on phantom heads whose
+articulation is known (``benchmarks/adapt.py``).
 """

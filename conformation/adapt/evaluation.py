@@ -42,12 +42,16 @@ def _errors(adapted, copied, still, mask, names):
             "per_parameter": {n: float(adapted[2 * k:2 * k + 2][:, mask].mean()) for k, n in enumerate(names)}}
 
 
-def phantom_onto_phantom(source_seed, target_seed, *, sd=2.0, organs=False, scale=True):
-    """The speaker of ``source_seed`` adapted onto the neutral head of ``target_seed``.
+def phantom_onto_phantom(speaker, target, *, sd=2.0, organs=False, scale=True):
+    """A phantom speaker adapted onto another phantom's neutral head.
+
+    The phantoms come from the caller (``conformation.phantom.head.phantom_package`` and
+    ``make_phantom``: the builder's wings never import the phantoms, which sit above them).
 
     Parameters
     ----------
-    source_seed, target_seed : int
+    speaker : runtime.package.ConformationPackage, a phantom's package
+    target : conformation.phantom.head.Phantom, the head and its true articulation
     sd : float, the sweep's reach
     organs : bool, fit the organs too (they do not change the face's motion)
     scale : bool, the transfer's anatomy scale
@@ -61,12 +65,9 @@ def phantom_onto_phantom(source_seed, target_seed, *, sd=2.0, organs=False, scal
     """
     from conformation.adapt.build import adapt_package
     from conformation.adapt.transfer import copied_columns
-    from conformation.phantom.head import make_phantom, phantom_package
 
-    speaker = phantom_package(source_seed, texture_size=64, organs=organs)
-    target = make_phantom(target_seed, texture_size=64)
     result = adapt_package(speaker, phantom_head(target), organs=organs, scale=scale,
-                           where=f"phantom seed {target_seed}")
+                           where=f"phantom seed {target.seed}")
     pkg = result.package
     alphas = sweep_alphas(pkg.n_parameters, sd)
     truth = target.shape(alphas)                                          # (2P, V, 3)

@@ -10,14 +10,21 @@ from conformation.adapt.head import AdaptError, load_head
 from talkinghead.cli import main
 
 
+def _onto(source, target):
+    from conformation.phantom.head import make_phantom, phantom_package
+
+    return phantom_onto_phantom(phantom_package(source, texture_size=64, organs=False),
+                                make_phantom(target, texture_size=64))
+
+
 @pytest.fixture(scope="module")
 def onto_itself():
-    return phantom_onto_phantom(1, 1)
+    return _onto(1, 1)
 
 
 @pytest.fixture(scope="module")
 def onto_another():
-    return phantom_onto_phantom(0, 3)
+    return _onto(0, 3)
 
 
 def test_a_speaker_adapted_onto_its_own_head_moves_as_it_does(onto_itself):
