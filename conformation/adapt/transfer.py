@@ -32,7 +32,7 @@ import numpy as np
 
 from conformation.registration import FrameDeformer, locate, place, register, vertex_locations
 
-__all__ = ["Transfer", "anatomy_scale", "copied_columns", "mouth_inside", "transfer_articulation"]
+__all__ = ["Transfer", "anatomy_scale", "chin_jaw", "copied_columns", "jaw_columns", "mouth_inside", "transfer_articulation"]
 
 #: A head more than this many times larger or smaller than the speaker (mm) is a unit mistake.
 MAX_SIZE_RATIO = 2.5
