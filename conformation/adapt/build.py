@@ -9,7 +9,7 @@
 - FDP points and FAPUs from the head's own landmarks (:func:`conformation.speaker.fdp.speaker_mpeg4`);
 - the speech organs fitted to the new mouth by the organ builder
   (:func:`conformation.organs.build.build_organs`) on the jaw that the adapted chin's motion
-  shows (:func:`conformation.organs.jaw.estimate_jaw`); the meshes the head's file has beside the
+  shows (:func:`conformation.adapt.transfer.chin_jaw`); the meshes the head's file has beside the
   head kept as organs where they are (fixed to the skull; a teeth mesh's parts below the mouth
   move with the jaw, and then stand in for the builder's teeth and gums; a single connected teeth
   mesh is split at its middle height);
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from conformation.adapt.transfer import mouth_inside, transfer_articulation
+from conformation.adapt.transfer import transfer_articulation
 
 __all__ = ["ADAPTER", "Adapted", "adapt_package"]
 
@@ -40,23 +40,6 @@ class Adapted:
     package: object
     transfer: object
     summary: dict
-
-
-def _chin_jaw(mean, basis, landmarks, names, inside):
-    """The jaw's rotation fitted to the adapted chin's motion along jaw_open (as the builder fits
-    its jaw and chin fleshpoints), or None when the package has no jaw_open or no chin landmarks."""
-    from conformation.organs.jaw import estimate_jaw
-
-    need = ("stomion_lower", "cheilion_l", "cheilion_r")
-    if "jaw_open" not in names or any(n not in landmarks for n in need):
-        return None
-    width = float(np.linalg.norm(mean[landmarks["cheilion_l"]] - mean[landmarks["cheilion_r"]]))
-    d = mean - mean[landmarks["stomion_lower"]]
-    chin = ~inside & (d[:, 1] < -0.2 * width) & (np.abs(d[:, 0]) < 0.6 * width) & (d[:, 2] > -0.8 * width)
-    if chin.sum() < 4:
-        return None
-    advance = basis[names.index("jaw_advance")][chin] if "jaw_advance" in names else None
-    return estimate_jaw(mean[chin], basis[names.index("jaw_open")][chin], advance)
 
 
 def _organ_name(name, taken):
@@ -111,16 +94,17 @@ def _side_organs(head, jaw_motion_, mouth_y, taken):
     return organs, own_teeth
 
 
-def _organs(package, transfer, head, names, occlusion, inside, where, notes):
+def _organs(package, transfer, head, names, occlusion, where, notes):
     """The builder's organs for the new mouth, and the head file's own meshes (module docstring)."""
     from conformation.organs.build import FaceModel, build_organs
     from conformation.organs.fitting import OrganFitError
     from conformation.organs.jaw import jaw_motion
 
-    jaw = _chin_jaw(transfer.mean, transfer.basis, head.landmarks, names, inside)
+    jaw = transfer.jaw
     built, report = [], None
     if jaw is None:
-        notes.append("no builder organs: the speaker has no jaw_open or the head no mouth landmarks")
+        notes.append("no builder organs: the speaker has no jaw_open, or the head no mouth landmarks (cheilions and "
+                     "stomia or labralia) or chin")
     else:
         try:
             result = build_organs(FaceModel.of(package), jaw, occlusion=occlusion, where=where)
@@ -131,8 +115,7 @@ def _organs(package, transfer, head, names, occlusion, inside, where, notes):
     if jaw is not None:
         hi = next((p.max for p in package.parameters if p.name == "jaw_open"), 3.0)
         motion = jaw_motion(jaw, names, occlusion=float(occlusion[names.index("jaw_open")]), upper=hi)
-    mouth_y = float(np.mean([head.vertices[head.landmarks[n], 1] for n in ("stomion_upper", "stomion_lower")
-                             if n in head.landmarks] or [head.vertices[:, 1].mean()]))
+    mouth_y = float(head.vertices[head.landmarks["cheilion_l"], 1]) if "cheilion_l" in head.landmarks else 0.0
     side, own_teeth = _side_organs(head, motion, mouth_y, {o.name for o in built})
     if own_teeth:
         built = [o for o in built if o.name not in ("upper_teeth", "lower_teeth", "upper_gums", "lower_gums")]
@@ -140,7 +123,7 @@ def _organs(package, transfer, head, names, occlusion, inside, where, notes):
     return built + side, report, (None if jaw is None else jaw.to_dict())
 
 
-def adapt_package(speaker, head, *, speaker_path=None, organs=True, where="head"):
+def adapt_package(speaker, head, *, speaker_path=None, organs=True, scale=True, where="head"):
     """The speaker adapted onto the head (module docstring).
 
     Parameters
@@ -149,6 +132,7 @@ def adapt_package(speaker, head, *, speaker_path=None, organs=True, where="head"
     head : conformation.adapt.head.Head
     speaker_path : str, optional, for provenance
     organs : bool, fit the speech organs to the new mouth
+    scale : bool, scale the motion to the head's anatomy (MW, MNS; see :mod:`.transfer`)
     where : str, the head's file, named in errors
 
     Returns
@@ -161,7 +145,7 @@ def adapt_package(speaker, head, *, speaker_path=None, organs=True, where="head"
 
     t0 = time.perf_counter()
     names = list(speaker.parameter_names)
-    transfer = transfer_articulation(speaker, head.vertices, head.faces, head.landmarks, where=where)
+    transfer = transfer_articulation(speaker, head.vertices, head.faces, head.landmarks, scale=scale, where=where)
     occlusion = np.asarray(transfer.summary["neutral_alpha"], dtype=np.float64)
     uv = head.uv
     if uv is None:
@@ -186,8 +170,7 @@ def adapt_package(speaker, head, *, speaker_path=None, organs=True, where="head"
         fdp=fdp, fapu=fapu)
     organ_report, jaw = None, None
     if organs:
-        inside = mouth_inside(head.vertices, head.landmarks)
-        package.organs, organ_report, jaw = _organs(package, transfer, head, names, occlusion, inside, where, notes)
+        package.organs, organ_report, jaw = _organs(package, transfer, head, names, occlusion, where, notes)
     summary = {
         "adapter": ADAPTER, "version": __version__,
         "adapted_from": {"package": None if speaker_path is None else str(speaker_path), "speaker": speaker.speaker,

@@ -143,6 +143,9 @@ def test_alignment_errors_say_where(tmp_path, aligner):
         aligner.align(audio, "Every morning")
     with pytest.raises(TextError, match="no speakable words"):
         aligner.align(audio, " -- ")
+    with pytest.raises(TextError, match=r"^words.txt: transcript: the transcript is empty \(expected the words "
+                                        r"spoken in speech.wav\)$"):
+        aligner.align(audio, " \n", where="speech.wav", text_where="words.txt")
 
 
 def test_phone_recognition_without_transcript(tmp_path):
@@ -176,3 +179,64 @@ def test_recording_follows_the_audio_not_the_phoneme_file(shared_data, aligner):
     assert abs(spoken[0].start - onset) <= 0.040
     # demoEnglish.txt puts the first phone at 0.22 s; the recording starts later.
     assert spoken[0].start > 0.3
+
+
+def test_a_long_recording_is_phone_aligned_in_pieces_as_well_as_whole(tmp_path, monkeypatch):
+    import speech.align as align
+
+    text = " ".join(SENTENCES * 2)
+    synthesis, audio = _spoken(tmp_path, text)
+    whole = Aligner().align(audio, text)
+    # Pieces of at most 4 s (30 s in use): the phone pass runs on each piece alone.
+    monkeypatch.setattr(align, "_PIECE", 4.0)
+    aligner = Aligner()
+    passes = []
+    real_phone_pass = aligner._phone_pass
+
+    def phone_pass(pcm, *args, **kwargs):
+        passes.append(len(pcm) / ALIGNER_RATE)
+        return real_phone_pass(pcm, *args, **kwargs)
+
+    monkeypatch.setattr(aligner, "_phone_pass", phone_pass)
+    pieces = aligner.align(audio, text)
+    assert len(passes) >= 3 and max(passes) <= 4.0
+    assert [p.phone for p in pieces if p.phone != "sil"] == [p.phone for p in whole if p.phone != "sil"]
+    assert pieces[0].start == 0.0 and pieces[-1].end == pytest.approx(audio.duration)
+    moved = [abs(a.start - b.start) for a, b in zip([p for p in pieces if p.phone != "sil"],
+                                                    [p for p in whole if p.phone != "sil"])]
+    assert np.median(moved) == 0.0  # most boundaries exactly where the whole alignment puts them
+    # As close to the synthesiser's own timings as the whole alignment is.
+    assert len(match_phones(synthesis.phones, pieces)) >= 0.9 * sum(p.phone != "sil" for p in synthesis.phones)
+    errors = list(boundary_errors(synthesis.phones, pieces))
+    assert np.median(errors) <= 0.020 and np.percentile(errors, 90) <= 0.050
+
+
+def test_a_truncated_wav_is_named_truncated(tmp_path):
+    whole = tmp_path / "whole.wav"
+    write_wav(whole, (8000 * np.sin(np.arange(48000) * 0.05)).astype(np.int16), 16000)  # 3 s
+    cut = tmp_path / "cut.wav"
+    cut.write_bytes(whole.read_bytes()[: 44 + 32000])  # a third of the samples
+    with pytest.raises(AudioError) as info:
+        read_audio(cut)
+    assert str(info.value) == f"{cut}: truncated WAV: its header promises 3.00 s of audio, the file holds 1.00 s"
+    assert read_audio(whole).duration == pytest.approx(3.0)
+
+
+def test_an_unknown_voice_names_close_voices_and_no_program(monkeypatch):
+    with pytest.raises(VoiceError) as info:
+        synthesise("hello", voice="en-uss")
+    message = str(info.value)
+    assert message.startswith("voice 'en-uss': eSpeak NG has no such voice; expected a language such as en-us")
+    assert "the closest: en-us" in message and "espeak-ng --voices" not in message
+    assert synthesise("hello", voice="en-us").duration > 0.2  # the voice is set again for the next call
+
+
+def test_an_unreadable_audio_input_gives_ffmpegs_words_not_its_errno(tmp_path):
+    from render.video import AudioInputError, audio_duration
+
+    garbage = tmp_path / "garbage.wav"
+    garbage.write_bytes(b"RIFF" + bytes(range(256)) * 50)
+    with pytest.raises(AudioInputError) as info:
+        audio_duration(garbage)
+    assert str(info.value).startswith(f"{garbage}: cannot open as audio: Invalid data")
+    assert "Errno" not in str(info.value)
