@@ -71,3 +71,22 @@ def test_viseme_weights_written_as_csv(tmp_path):
     names = write_weights(track, package, tmp_path / "v.csv", "vrm")
     lines = (tmp_path / "v.csv").read_text().splitlines()
     assert names == ("aa", "ih", "ou", "ee", "oh") and lines[0] == "time,aa,ih,ou,ee,oh" and len(lines) == 3
+
+
+def test_a_performance_fit_recovers_a_linear_map():
+    """Both sides of a take related by w = 0.3 + 0.1 alpha_0 (eyeBlinkLeft): the fit gives it back both ways."""
+    from conformation.calibration.performance import performance_calibration
+    from runtime.rigs.solve import alpha_from_weights, weights_from_alpha
+
+    package = arkit_package()
+    rng = np.random.default_rng(2)
+    alpha = rng.normal(size=(40, 6))
+    weights = np.zeros((40, 52))
+    weights[:, 0] = 0.3 + 0.1 * alpha[:, 0]
+    weights[:, 1] = 0.5 + 0.05 * alpha[:, 1]
+    take = LiveLinkCapture(times=np.arange(40) / 30, weights=weights, head=np.zeros((40, 3)), eyes=np.zeros((40, 6)))
+    fitted = performance_calibration(package.calibration, alpha, take)
+    assert fitted.method == "performance" and fitted.residual_mm < 1e-6
+    np.testing.assert_allclose(weights_from_alpha(fitted, alpha)[:, :2], weights[:, :2], atol=1e-9)
+    back = alpha_from_weights(fitted, weights[:, :6])
+    assert np.corrcoef(back[:, 0], alpha[:, 0])[0, 1] > 0.99 and np.corrcoef(back[:, 1], alpha[:, 1])[0, 1] > 0.99
