@@ -27,14 +27,14 @@ the occlusion pose's value.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from conformation.organs.cavity import FOLLOW_MM, FRONT_DEPTH, pressed_back
 from conformation.organs.clearance import Clearance, FaceSweep, sweep_alphas, sweep_clearance
 from conformation.organs.dentition import dentition, exposed_crown
-from conformation.organs.fitting import VERTICAL_RANGE, Placement, mouth_interior, mouth_of
+from conformation.organs.fitting import VERTICAL_RANGE, Placement, incisor_depth, labial_z, mouth_interior, mouth_of
 from conformation.organs.jaw import JawEstimate, jaw_motion
 from conformation.organs.meshes import Mesh
 from conformation.organs.soft import cavity, cavity_jaw_weights, tongue
@@ -55,6 +55,12 @@ COLOURS = {
 }
 #: Clearance the teeth keep behind the lips over the sweep (mm).
 MARGIN_MM = 0.8
+#: The sweep visits each parameter over [-SWEEP_SD, SWEEP_SD] (most of a speaker's poses).
+SWEEP_SD = 2.0
+#: The clearance may move the arches back this far behind the depth the landmarks give (mm):
+#: the lips' inner surface is where the incisors are, so a pose at the sweep's edge that would
+#: need more is reported (``clearance``), not paid for by teeth centimetres behind the lips.
+MAX_PUSH_MM = 1.0
 #: The teeth's sweep visits each parameter alone, not the box's corners (the whole box is
 #: reported apart: ``clearance_whole_box``).
 CORNERS = False
@@ -71,18 +77,20 @@ CAVITY_STEPS = 5
 @dataclass
 class FaceModel:
     """The face the organs go into: M (V, 3) mm, A (P, V, 3) mm per SD, faces (F, 3),
-    parameters (P runtime.package.Parameter), landmarks (name -> vertex index)."""
+    parameters (P runtime.package.Parameter), landmarks (name -> vertex index), fdp (MPEG-4
+    feature point name -> vertex index; may be empty)."""
 
     mean: np.ndarray
     basis: np.ndarray
     faces: np.ndarray
     parameters: list
     landmarks: dict
+    fdp: dict = field(default_factory=dict)
 
     @classmethod
     def of(cls, package):
         return cls(mean=package.mean, basis=package.basis, faces=package.faces, parameters=list(package.parameters),
-                   landmarks=dict(package.landmarks))
+                   landmarks=dict(package.landmarks), fdp=dict(getattr(package, "fdp", None) or {}))
 
     @property
     def parameter_names(self):
@@ -231,8 +239,13 @@ def build_organs(face, jaw, *, occlusion=None, interior=None, margin=MARGIN_MM, 
                 / (placement.scale * exposed_crown(jaw_)) for jaw_, key in (("upper", "up_mm"), ("lower", "down_mm"))}
         placement = replace(placement, vertical={k: float(np.clip(v, *VERTICAL_RANGE)) for k, v in room.items()})
     generic = {"upper": dentition("upper"), "lower": dentition("lower"), "tongue": tongue(), "cavity": cavity()}
+    depth = incisor_depth(rest_face, face.landmarks, face.fdp)
+    if depth is not None:
+        placement = placement.shifted(depth["labial_z_mm"] - labial_z(generic["upper"].teeth, placement))
+    deepest = placement.origin[2] - MAX_PUSH_MM
     floor = {} if open_index is None else {"jaw_open": float(occlusion[open_index])}
-    alphas = np.concatenate([sweep_alphas(face.parameters, steps=steps, floor=floor, corners=CORNERS), occlusion[None]])
+    alphas = np.concatenate([sweep_alphas(face.parameters, steps=steps, floor=floor, corners=CORNERS,
+                                          reach=SWEEP_SD), occlusion[None]])
     z_min = float(mouth.stomion[2] - 60.0 * placement.scale)
     # The face at the sweep's poses, once: the rounds move only the teeth (a few mm; the
     # reach covers them).
@@ -244,9 +257,19 @@ def build_organs(face, jaw, *, occlusion=None, interior=None, margin=MARGIN_MM, 
         teeth = _teeth(placement, motion, inverse, generic)
         clear = sweep.clearance(teeth, names, z_min=z_min)
         history.append(float(clear.minimum_mm) if np.isfinite(clear.minimum_mm) else None)
-        if not np.isfinite(clear.minimum_mm) or abs(clear.minimum_mm - margin) < 0.05:
+        if not np.isfinite(clear.minimum_mm) or (depth is None and abs(clear.minimum_mm - margin) < 0.05):
             break
-        placement = placement.shifted(clear.minimum_mm - margin)
+        shift = clear.minimum_mm - margin
+        if depth is not None:
+            # The landmarks' depth, moved back (never forward) by the upper teeth's clearance
+            # alone (the lower ones ride the jaw: moving the arches does not clear them), at
+            # most MAX_PUSH_MM.
+            upper = clear.per_organ_mm.get("upper_teeth", np.inf)
+            z = placement.origin[2]
+            shift = float(np.clip(z + min(upper - margin, 0.0), deepest, deepest + MAX_PUSH_MM)) - z
+            if abs(shift) < 0.05:
+                break
+        placement = placement.shifted(shift)
     teeth = _teeth(placement, motion, inverse, generic)
     clear = sweep.clearance(teeth, names, z_min=z_min)
     soft = _soft_organs(placement, motion, inverse, generic)
@@ -275,6 +298,8 @@ def build_organs(face, jaw, *, occlusion=None, interior=None, margin=MARGIN_MM, 
         "placement": {**placement.to_dict(), "stomion_mm": [float(v) for v in mouth.stomion],
                       "mouth_width_mm": mouth.width,
                       "behind_stomion_mm": float(mouth.stomion[2] - placement.origin[2]),
+                      "incisor_depth": depth,
+                      "upper_labial_z_mm": labial_z(generic["upper"].teeth, placement),
                       "clearance_rounds_mm": history},
         "mouth_interior": interior,
         "clearance": clear.to_dict(),
@@ -327,9 +352,15 @@ def organs_for_build(package, model, groups, occlusion, *, where="build"):
     OrganBuild, with ``mouth_inside`` the faces the package should drop (the scan's mouth bag)
     """
     from conformation.organs.jaw import jaw_from_model
+    from conformation.organs.mandible import jaw_from_face
 
-    jaw = jaw_from_model(model, groups)
-    return replace_mouth_inside(FaceModel.of(package), jaw, occlusion=occlusion,
+    if "jaw_open" not in model.names:
+        jaw_from_model(model, groups)  # the error that says so
+    face = FaceModel.of(package)
+    # The condyles in front of the tragions, the rate and glide that carry the lower lip and the
+    # chin; without tragions (or the witnesses), the rigid fit to the jaw and chin fleshpoints.
+    jaw = jaw_from_face(face, face.fdp, occlusion=occlusion) or jaw_from_model(model, groups)
+    return replace_mouth_inside(face, jaw, occlusion=occlusion,
                                 keep=[where_[0] for where_ in package.fleshpoints.values()], where=where)
 
 

@@ -191,7 +191,7 @@ def box_corners(lo, hi):
     return np.where(bits, hi, lo)
 
 
-def sweep_alphas(parameters, *, steps=13, corners=True, floor=None):
+def sweep_alphas(parameters, *, steps=13, corners=True, floor=None, reach=3.0):
     """The poses a clearance sweep visits: alpha = 0, each parameter alone over its range, and
     the corners of the box (:func:`box_corners`: every one up to 8 parameters, 256 seeded ones
     beyond).
@@ -203,14 +203,15 @@ def sweep_alphas(parameters, *, steps=13, corners=True, floor=None):
     corners : bool, also the corners of the box
     floor : dict, optional, parameter name -> lowest value visited (jaw_open: the occlusion
         pose, which the jaw never closes past)
+    reach : float, SD: the ranges are clipped to [-reach, reach]
 
     Returns
     -------
     (N, P) float64, SD units; N = 1 + P steps (+ the corners)
     """
     floor = floor or {}
-    lo = np.array([max(p.min, -3.0, floor.get(p.name, -np.inf)) for p in parameters])
-    hi = np.maximum(np.array([min(p.max, 3.0) for p in parameters]), lo)
+    lo = np.array([max(p.min, -reach, floor.get(p.name, -np.inf)) for p in parameters])
+    hi = np.maximum(np.array([min(p.max, reach) for p in parameters]), lo)
     out = [np.zeros(len(parameters))]
     for k in range(len(parameters)):
         for value in np.linspace(lo[k], hi[k], steps):

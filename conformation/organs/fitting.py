@@ -10,10 +10,14 @@ The placement is a similarity (no shear) fixed by the face's landmarks at the oc
 - crown height: each arch's crowns are made shorter (``VERTICAL_RANGE``) where the mouth's
   inside (:func:`mouth_interior`, measured before a face's own mouth inside is removed) leaves
   less room above or below the stomion than they reach;
-- depth: the arches are moved along z until the smallest clearance of the teeth behind the lips
-  over the sweep of alpha (:mod:`conformation.organs.clearance`) is ``margin``. The clearance is
-  linear in a shift along z for the fixed upper teeth, nearly so for the lower ones (they turn
-  with the jaw), so two or three rounds settle it.
+- depth: the upper central incisors' labial face where a person's is behind the upper lip
+  (:func:`incisor_depth`: the median of three estimates from the landmarks, each a mean adult
+  soft-tissue thickness: behind the inner lip's midpoint FDP 2.2, behind labrale superius, behind
+  subnasale); then the arches are moved along z until the smallest clearance of the teeth behind
+  the lips over the sweep of alpha (:mod:`conformation.organs.clearance`) is ``margin``, but never
+  more than a few mm behind that depth (``conformation.organs.build.MAX_PUSH_MM``). The
+  clearance is linear in a shift along z for the fixed upper teeth, nearly so for the lower ones
+  (they turn with the jaw), so two or three rounds settle it.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ import numpy as np
 
 from runtime.errors import InputError
 
-__all__ = ["GENERIC_MOUTH_WIDTH", "TILT_DEG", "Mouth", "OrganFitError", "Placement", "mouth_interior", "mouth_of"]
+__all__ = ["GENERIC_MOUTH_WIDTH", "INCISOR_BEHIND_MM", "TILT_DEG", "Mouth", "OrganFitError", "Placement", "incisor_depth",
+           "labial_z", "mouth_interior", "mouth_of"]
 
 #: The mouth width the generic dentition is made for (mm, cheilion to cheilion).
 GENERIC_MOUTH_WIDTH = 50.0
@@ -34,6 +39,12 @@ SCALE_RANGE = (0.8, 1.25)
 #: Bounds of the crowns' height factor: the crowns are made shorter (never taller) where the
 #: mouth's inside is lower than they are (the phantom's small cavity).
 VERTICAL_RANGE = (0.6, 1.0)
+#: How far the upper central incisors' labial face lies behind each landmark along the face's
+#: forward axis (mm; adult means: the inner lip's front rests on the crown a few mm in front of
+#: it; the upper lip is 12-14 mm thick at its vermilion, 13-15 mm at subnasale over the crown).
+INCISOR_BEHIND_MM = {"fdp:2.2": 7.0, "labrale_superius": 13.0, "subnasale": 14.0}
+#: Half-width of the midline band the labial face is measured in (mm), as the teeth check does.
+MIDLINE_MM = 4.0
 
 
 class OrganFitError(InputError):
@@ -163,3 +174,36 @@ def mouth_interior(vertices, faces, mouth, *, above=3.0):
     up, down = (ray_distance(vertices, faces, point, [0.0, s, 0.0]) for s in (1.0, -1.0))
     return {"inner_z": inner_z, "up_mm": float(up) if np.isfinite(up) else None,
             "down_mm": float(down) if np.isfinite(down) else None}
+
+
+def incisor_depth(vertices, landmarks, fdp):
+    """Where the upper central incisors' labial face goes along z (module docstring).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float array, the face at occlusion, mm
+    landmarks, fdp : dict, name -> vertex index
+
+    Returns
+    -------
+    dict with ``labial_z_mm`` (the median of the estimates) and ``estimates_mm`` (landmark ->
+    its estimate), or None when the face has none of the landmarks
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    found = {}
+    for key, behind in INCISOR_BEHIND_MM.items():
+        kind, _, name = key.rpartition(":")
+        table = fdp if kind == "fdp" else landmarks
+        if name in table:
+            found[key] = float(v[table[name], 2] - behind)
+    if not found:
+        return None
+    return {"labial_z_mm": float(np.median(list(found.values()))), "estimates_mm": found}
+
+
+def labial_z(teeth, placement):
+    """z of the most anterior point of the upper crowns within ``MIDLINE_MM`` of the midline (mm),
+    the arch placed by ``placement`` (teeth: a Mesh in the dentition frame)."""
+    v = teeth.transformed(placement.matrix("upper")).vertices
+    near = v[np.abs(v[:, 0] - placement.origin[0]) < MIDLINE_MM]
+    return float(near[:, 2].max())

@@ -16,7 +16,7 @@ points, mm per SD, and as a fraction of the RMS displacement) says how rigid the
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -67,7 +67,8 @@ class JawEstimate:
     residual_mm : float, RMS residual of the rotation fit over the kept points, mm per SD
     residual_fraction : float, the same over the RMS displacement of those points
     points_used, points_given : int
-    source : str, how the estimate was made (``"fleshpoints"``, ``"phantom truth"``)
+    source : str, how the estimate was made (``"fleshpoints"``, ``"phantom truth"``, ``"lip and chin"``)
+    glide_mm_per_sd : (3,) float64, jaw_open's translation (the condyles' glide forward), mm per SD
     """
 
     pivot: np.ndarray
@@ -79,13 +80,15 @@ class JawEstimate:
     points_used: int
     points_given: int
     source: str = "fleshpoints"
+    glide_mm_per_sd: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def to_dict(self):
         return {"pivot_mm": [float(v) for v in self.pivot], "axis": [float(v) for v in self.axis],
                 "degrees_per_sd": float(self.degrees_per_sd),
                 "advance_mm_per_sd": [float(v) for v in self.advance_mm_per_sd],
                 "residual_mm_per_sd": float(self.residual_mm), "residual_fraction": float(self.residual_fraction),
-                "points_used": int(self.points_used), "points_given": int(self.points_given), "source": self.source}
+                "points_used": int(self.points_used), "points_given": int(self.points_given), "source": self.source,
+                "glide_mm_per_sd": [float(v) for v in self.glide_mm_per_sd]}
 
 
 def estimate_jaw(points, open_column, advance_column=None, *, max_rounds=10, cut=3.0):
@@ -160,7 +163,8 @@ def jaw_motion(estimate, parameter_names, *, occlusion=None, upper=3.0):
     steps = []
     if "jaw_open" in parameter_names:
         steps.append(RigidStep("jaw_open", axis=np.asarray(estimate.axis, dtype=np.float64),
-                               degrees_per_sd=float(estimate.degrees_per_sd), translation_mm_per_sd=np.zeros(3),
+                               degrees_per_sd=float(estimate.degrees_per_sd),
+                               translation_mm_per_sd=np.asarray(estimate.glide_mm_per_sd, dtype=np.float64),
                                range=None if occlusion is None else (float(occlusion), max(float(upper), float(occlusion)))))
     if "jaw_advance" in parameter_names:
         steps.append(RigidStep("jaw_advance", axis=np.array([1.0, 0.0, 0.0]), degrees_per_sd=0.0,

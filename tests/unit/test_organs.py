@@ -192,14 +192,18 @@ def test_phantom_teeth_stay_behind_the_lips_over_the_sweep(phantom_with_organs):
     _, package = phantom_with_organs
     report = package.provenance["organs"]
     stomion = np.array(report["placement"]["stomion_mm"])
-    assert abs(report["clearance"]["minimum_mm"] - report["margin_mm"]) < 0.1
+    # The teeth sit at the landmarks' depth, with room to spare behind the lips over the sweep.
+    assert report["clearance"]["minimum_mm"] >= report["margin_mm"] - 0.05
+    depth = report["placement"]["incisor_depth"]["labial_z_mm"]
+    assert abs(report["placement"]["upper_labial_z_mm"] - depth) < 0.05
     # Known answer, by brute force: every front tooth point keeps the margin behind every inner
     # surface on its line (a tooth in or through a lip has one behind it: negative), at rest,
-    # open, spread and with the lips apart; and most of them do have a lip in front.
+    # open, spread and with the lips apart (within the sweep's 2 SD); and most of them do have a
+    # lip in front.
     names = package.parameter_names
     z_min = stomion[2] - 60 * report["placement"]["scale"]
     checked = 0
-    for values in ({}, {"jaw_open": 2.5}, {"lip_round": -3.0}, {"lip_open": 3.0}):
+    for values in ({}, {"jaw_open": 2.0}, {"lip_round": -2.0}, {"lip_open": 2.0}):
         alpha = package.alpha_vector(values)
         face = package.articulate(alpha).astype(np.float64)
         for name in ("upper_teeth", "lower_teeth"):
