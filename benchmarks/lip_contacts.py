@@ -16,6 +16,7 @@ Usage::
 
     python benchmarks/lip_contacts.py            # phantom seed 0
     python benchmarks/lip_contacts.py --seed 3
+    python benchmarks/lip_contacts.py --package facecap.cpkg   # a built speaker (needs FDP 2.2/2.3)
 """
 
 from __future__ import annotations
@@ -80,16 +81,22 @@ def utterances():
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0, help="phantom anatomy seed")
+    parser.add_argument("--package", help="a package with FDP 2.2 and 2.3 instead of the phantom")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = parser.parse_args()
-    package = with_mpeg4(phantom_package(args.seed, texture_size=64))
+    if args.package:
+        from runtime.package import load_package
+
+        package = load_package(args.package)
+    else:
+        package = with_mpeg4(phantom_package(args.seed, texture_size=64))
     rows = [(name, measure(segments, package, contacts=True), measure(segments, package, contacts=False))
             for name, segments in utterances()]
     if args.json:
         print(json.dumps([{"utterance": n, "contacts": c, "blend": b} for n, c, b in rows], indent=1))
         return
     print(machine_line())
-    print(f"phantom seed {args.seed}; FDP 2.2-2.3 gap at phone midpoints; want bilabial/vowel <= 30 %")
+    print(f"{args.package or f'phantom seed {args.seed}'}; FDP 2.2-2.3 gap at phone midpoints; want bilabial/vowel <= 30 %")
     print(f"{'utterance':52s} {'contacts':>9s} {'blend':>7s} {'vert mm':>8s} {'f/v miss mm':>11s}")
     ratios = []
     for name, with_contacts, blend in rows:

@@ -25,7 +25,11 @@ Conditions (FDP names of ISO/IEC 14496-2; y up, z forward, mm):
 ===========  ===========================================  =========================================
 viseme       conditions                                   meaning
 ===========  ===========================================  =========================================
-bilabial     y(2.2) - y(2.3) = 0, z(2.2) - z(2.3) = 0      inner lip midpoints meet, face to face
+bilabial     y(2.2) - y(2.3) = 0, z(2.2) - z(2.3) = 0      inner lip midpoints meet, face to face,
+             x(2.2) - x(2.3) as at the mean face           without shearing sideways (the two
+                                                          points' own offset across the midline
+                                                          stays: a scan's contour points need not
+                                                          lie one above the other)
 labiodental  y(2.2) - y(2.3) = 2, z(2.2) - z(2.3) = 3      lower lip raised to 2 mm below the upper
                                                           lip's inner edge and 3 mm behind it: where
                                                           the upper incisors' edges sit (the
@@ -39,17 +43,21 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["CONTACTS", "CONTACT_PARAMETERS", "SIGMA", "apply_contacts", "has_contacts"]
+__all__ = ["CONTACTS", "CONTACT_PARAMETERS", "REST", "SIGMA", "apply_contacts", "has_contacts"]
 
-#: viseme -> ((FDP a, FDP b, axis 0/1/2 = x/y/z, value in mm of x_a - x_b), ...)
+#: viseme -> ((FDP a, FDP b, axis 0/1/2 = x/y/z, value in mm of x_a - x_b, or REST: as at the
+#: mean face), ...)
+REST = "rest"
 CONTACTS = {
-    "bilabial": (("2.2", "2.3", 1, 0.0), ("2.2", "2.3", 2, 0.0)),
+    "bilabial": (("2.2", "2.3", 1, 0.0), ("2.2", "2.3", 2, 0.0), ("2.2", "2.3", 0, REST)),
     "labiodental": (("2.2", "2.3", 1, 2.0), ("2.2", "2.3", 2, 3.0)),
 }
 #: The parameters a contact may move (the larynx plays no part in it).
 CONTACT_PARAMETERS = ("jaw_open", "lip_open", "lip_raise", "jaw_advance", "lip_round")
 #: Seconds: width of the window that fades a correction in and out around its segment.
 SIGMA = 0.030
+#: Relative singular value below which a direction of the conditions is not corrected.
+RCOND = 0.05
 _NEGLIGIBLE = 1e-4  # window weight below which a frame is left alone
 
 
@@ -74,6 +82,26 @@ def _condition(package, rows, names):
                 p = package.parameter_names.index(name)
                 G[r, k] = float(package.basis[p, ia, axis]) - float(package.basis[p, ib, axis])
     return c0, G
+
+
+def _correction(G, secondary):
+    """(F, R) map from the conditions' residual (mm) to the change of the free parameters (SD).
+
+    The contact's own conditions (the lips meet) are met exactly, by the minimum-norm change;
+    the secondary ones (REST: no sideways shear) as far as the change left free by the first
+    allows, directions the parameters hardly move (singular values under :data:`RCOND` of the
+    largest: a symmetric face's x) left alone rather than bought with large corrections.
+    """
+    secondary = np.asarray(secondary, dtype=bool)
+    first = np.linalg.pinv(G[~secondary])
+    out = np.zeros((G.shape[1], G.shape[0]))
+    out[:, ~secondary] = first
+    if secondary.any():
+        free = np.eye(G.shape[1]) - first @ G[~secondary]
+        second = free @ np.linalg.pinv(G[secondary] @ free, rcond=RCOND)
+        out[:, secondary] = second
+        out[:, ~secondary] -= second @ G[secondary] @ first
+    return out
 
 
 def apply_contacts(values, times, segments, package, *, names, sigma=SIGMA):
@@ -110,13 +138,14 @@ def apply_contacts(values, times, segments, package, *, names, sigma=SIGMA):
             continue
         if seg.viseme not in solved:
             c0, G = _condition(package, rows, names)
-            solved[seg.viseme] = (c0, G, np.linalg.pinv(G[:, free]), np.array([row[3] for row in rows]))
-        c0, G, G_pinv, wanted = solved[seg.viseme]
+            wanted = np.array([c0[r] if row[3] == REST else row[3] for r, row in enumerate(rows)], dtype=np.float64)
+            solved[seg.viseme] = (c0, G, _correction(G[:, free], [row[3] == REST for row in rows]), wanted)
+        c0, G, K, wanted = solved[seg.viseme]
         d = np.maximum(0.0, np.maximum(seg.start - t, t - seg.end))
         w = np.exp(-0.5 * (d / sigma) ** 2)
         near = w > _NEGLIGIBLE
         if not near.any():
             continue
         residual = wanted[None, :] - (c0[None, :] + out[near] @ G.T)  # (n, R) mm
-        out[np.ix_(near, free)] += w[near, None] * (residual @ G_pinv.T)
+        out[np.ix_(near, free)] += w[near, None] * (residual @ K.T)
     return out

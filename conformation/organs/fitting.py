@@ -11,9 +11,8 @@ The placement is a similarity (no shear) fixed by the face's landmarks at the oc
   inside (:func:`mouth_interior`, measured before a face's own mouth inside is removed) leaves
   less room above or below the stomion than they reach;
 - depth: the upper central incisors' labial face where a person's is behind the upper lip
-  (:func:`incisor_depth`: the median of three estimates from the landmarks, each a mean adult
-  soft-tissue thickness: behind the inner lip's midpoint FDP 2.2, behind labrale superius, behind
-  subnasale); then the arches are moved along z until the smallest clearance of the teeth behind
+  (:func:`incisor_depth`: behind the inner lip's midpoint FDP 2.2, kept near what labrale
+  superius and subnasale give, each by a mean adult soft-tissue thickness); then the arches are moved along z until the smallest clearance of the teeth behind
   the lips over the sweep of alpha (:mod:`conformation.organs.clearance`) is ``margin``, but never
   more than a few mm behind that depth (``conformation.organs.build.MAX_PUSH_MM``). The
   clearance is linear in a shift along z for the fixed upper teeth, nearly so for the lower ones
@@ -42,7 +41,9 @@ VERTICAL_RANGE = (0.6, 1.0)
 #: How far the upper central incisors' labial face lies behind each landmark along the face's
 #: forward axis (mm; adult means: the inner lip's front rests on the crown a few mm in front of
 #: it; the upper lip is 12-14 mm thick at its vermilion, 13-15 mm at subnasale over the crown).
-INCISOR_BEHIND_MM = {"fdp:2.2": 7.0, "labrale_superius": 13.0, "subnasale": 14.0}
+INCISOR_BEHIND_MM = {"fdp:2.2": 6.5, "labrale_superius": 13.0, "subnasale": 14.0}
+#: How far the FDP 2.2 estimate may fall outside the range of the other two (mm).
+INCISOR_AGREE_MM = 3.0
 #: Half-width of the midline band the labial face is measured in (mm), as the teeth check does.
 MIDLINE_MM = 4.0
 
@@ -179,6 +180,12 @@ def mouth_interior(vertices, faces, mouth, *, above=3.0):
 def incisor_depth(vertices, landmarks, fdp):
     """Where the upper central incisors' labial face goes along z (module docstring).
 
+    The inner lip's midpoint FDP 2.2 rests on the crown a few mm in front of it: its estimate
+    decides, kept within ``INCISOR_AGREE_MM`` of the range the lip's outer landmarks give (a
+    mis-picked point cannot carry the teeth away); without it, the median of those. (The lip's
+    inner surface above the stomion, :func:`mouth_interior`, is no guide: a scanned head's is its
+    closed mouth's, not the built speaker's at occlusion.)
+
     Parameters
     ----------
     vertices : (V, 3) float array, the face at occlusion, mm
@@ -186,8 +193,8 @@ def incisor_depth(vertices, landmarks, fdp):
 
     Returns
     -------
-    dict with ``labial_z_mm`` (the median of the estimates) and ``estimates_mm`` (landmark ->
-    its estimate), or None when the face has none of the landmarks
+    dict with ``labial_z_mm`` and ``estimates_mm`` (landmark -> its estimate), or None when the
+    face has none of the landmarks
     """
     v = np.asarray(vertices, dtype=np.float64)
     found = {}
@@ -198,7 +205,14 @@ def incisor_depth(vertices, landmarks, fdp):
             found[key] = float(v[table[name], 2] - behind)
     if not found:
         return None
-    return {"labial_z_mm": float(np.median(list(found.values()))), "estimates_mm": found}
+    outer = [z for key, z in found.items() if not key.startswith("fdp:")]
+    if "fdp:2.2" in found:
+        z = found["fdp:2.2"]
+        if outer:
+            z = float(np.clip(z, min(outer) - INCISOR_AGREE_MM, max(outer) + INCISOR_AGREE_MM))
+    else:
+        z = float(np.median(outer))
+    return {"labial_z_mm": z, "estimates_mm": found}
 
 
 def labial_z(teeth, placement):

@@ -13,7 +13,9 @@ FDP        ISO/IEC 14496-2 description                 picked as
 2.4, 8.3   left corner of inner / outer lip contour    ``cheilion_l``
 2.5, 8.4   right corner                                ``cheilion_r``
 2.2, 2.3   middle of inner upper / lower lip contour   midline front vertex nearest the
-                                                       mouth line above / below it
+                                                       mouth line above / below it, the
+                                                       pair one above the other nearest
+                                                       the strip's line (``_inner_pair``)
 2.6..2.9   inner contour midway to the corners         the same at x = +-w/4
 8.1, 8.2   middle of outer upper / lower lip contour   midline front vertex within 0.35 w
                                                        above / below the mouth line with
@@ -69,6 +71,28 @@ def _pick(idx, score, name):
     return int(idx[np.argmax(score)])
 
 
+def _inner_pair(up, lo, v, x0, names, *, band_mm=1.0, depth_mm=2.0):
+    """The inner lips' points on a strip, one above the other.
+
+    Each lip's candidates are its front-profile vertices within ``band_mm`` of the mouth line's
+    nearest (the upper lip's lowest, the lower lip's highest) and within ``depth_mm`` of the
+    most anterior of those (not the lip's curl into the mouth); of the pairs, the one whose
+    points are nearest each other across (x) and to the strip's line ``x0``: their own sideways
+    offset would stay in every contact of the lips.
+    """
+    chosen = []
+    for idx, sign, name in ((up, -1.0, names[0]), (lo, 1.0, names[1])):
+        if len(idx) == 0:
+            raise FeaturePointError(f"feature point {name}: no candidate vertex on the front profile")
+        near = idx[sign * v[idx, 1] >= (sign * v[idx, 1]).max() - band_mm]
+        chosen.append(near[v[near, 2] >= v[near, 2].max() - depth_mm])
+    a, b = chosen
+    xa, xb = v[a, 0][:, None], v[b, 0][None, :]
+    cost = np.abs(xa - xb) + 0.5 * (np.abs(xa - x0) + np.abs(xb - x0))
+    i, j = np.unravel_index(np.argmin(cost), cost.shape)
+    return int(a[i]), int(b[j])
+
+
 def fdp_from_geometry(vertices, landmarks):
     """The mouth, chin and nose-base FDP points of a neutral face.
 
@@ -113,8 +137,7 @@ def fdp_from_geometry(vertices, landmarks):
     ):
         up = column(dx, c[1], c[1] + band)
         lo = column(dx, c[1] - band, c[1])
-        out[inner_up] = _pick(up, -y[up], inner_up)
-        out[inner_lo] = _pick(lo, y[lo], inner_lo)
+        out[inner_up], out[inner_lo] = _inner_pair(up, lo, v, c[0] + dx, (inner_up, inner_lo))
         out[outer_up] = _pick(up, z[up], outer_up)
         out[outer_lo] = _pick(lo, z[lo], outer_lo)
     # Nose base: the deepest point of the profile between the upper lip and the nose tip.

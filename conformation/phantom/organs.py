@@ -37,5 +37,9 @@ def phantom_organs(phantom, package):
     -------
     conformation.organs.build.OrganBuild
     """
-    return replace_mouth_inside(FaceModel.of(package), phantom_jaw(phantom), occlusion=np.zeros(package.n_parameters),
+    from conformation.phantom.fdp import with_mpeg4
+
+    # The mouth's feature points place the incisors (FDP 2.2: the inner upper lip's midpoint).
+    return replace_mouth_inside(FaceModel.of(with_mpeg4(package)), phantom_jaw(phantom),
+                                occlusion=np.zeros(package.n_parameters),
                                 where=f"phantom-{phantom.seed}")

@@ -5,7 +5,7 @@ import pytest
 
 from conformation.phantom.head import phantom_package
 from conformation.phantom.fdp import with_mpeg4
-from runtime.contacts import CONTACTS, apply_contacts, has_contacts
+from runtime.contacts import CONTACTS, REST, apply_contacts, has_contacts
 from runtime.package import PARAMETER_NAMES
 from runtime.phonemes import phone_segments, read_phonemes, segments_track, write_phonemes
 from runtime.sentence import coarticulate
@@ -48,8 +48,12 @@ def test_contacts_meet_their_conditions_exactly(phantom):
     blended = coarticulate(segments, mids, names=PARAMETER_NAMES)
     corrected = apply_contacts(blended, mids, segments, phantom, names=PARAMETER_NAMES)
     lips = _lips(phantom, corrected)
+    rest = _lips(phantom, np.zeros((1, len(PARAMETER_NAMES))))[0]
     for (a, b, axis, value) in CONTACTS["bilabial"]:
-        assert lips[2, axis] == pytest.approx(value, abs=1e-6)      # the m: lips meet
+        if value == REST:                                           # no sideways shear
+            assert lips[2, axis] == pytest.approx(rest[axis], abs=0.5)
+        else:
+            assert lips[2, axis] == pytest.approx(value, abs=1e-6)  # the m: lips meet
     for (a, b, axis, value) in CONTACTS["labiodental"]:
         assert lips[4, axis] == pytest.approx(value, abs=1e-6)      # the f: lower lip at the teeth
     assert _lips(phantom, blended)[2, 1] > 1.0                      # the blend alone leaves them apart
