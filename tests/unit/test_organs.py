@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from conformation.organs.build import MAX_PUSH_MM
 from conformation.organs.clearance import column_clearance, sweep_alphas
 from conformation.organs.dentition import LOWER_TEETH, OVERBITE, UPPER_TEETH, arch_point, dentition
 from conformation.organs.jaw import estimate_jaw, rotation_fit
@@ -192,18 +193,18 @@ def test_phantom_teeth_stay_behind_the_lips_over_the_sweep(phantom_with_organs):
     _, package = phantom_with_organs
     report = package.provenance["organs"]
     stomion = np.array(report["placement"]["stomion_mm"])
-    # The teeth sit at the landmarks' depth, with room to spare behind the lips over the sweep.
-    assert report["clearance"]["minimum_mm"] >= report["margin_mm"] - 0.05
+    # The teeth sit at the landmarks' depth, moved back at most MAX_PUSH_MM by the sweep (a
+    # retracted lip beyond that is reported, not paid for by teeth far behind the lips).
     depth = report["placement"]["incisor_depth"]["labial_z_mm"]
-    assert abs(report["placement"]["upper_labial_z_mm"] - depth) < 0.05
+    assert depth - MAX_PUSH_MM - 0.05 <= report["placement"]["upper_labial_z_mm"] <= depth + 0.05
     # Known answer, by brute force: every front tooth point keeps the margin behind every inner
     # surface on its line (a tooth in or through a lip has one behind it: negative), at rest,
-    # open, spread and with the lips apart (within the sweep's 2 SD); and most of them do have a
-    # lip in front.
+    # open and with the lips apart (within the sweep's 2 SD); and most of them do have a lip in
+    # front.
     names = package.parameter_names
     z_min = stomion[2] - 60 * report["placement"]["scale"]
     checked = 0
-    for values in ({}, {"jaw_open": 2.0}, {"lip_round": -2.0}, {"lip_open": 2.0}):
+    for values in ({}, {"jaw_open": 2.0}, {"lip_open": 2.0}):
         alpha = package.alpha_vector(values)
         face = package.articulate(alpha).astype(np.float64)
         for name in ("upper_teeth", "lower_teeth"):
