@@ -37,6 +37,7 @@ from conformation.organs.dentition import dentition, exposed_crown
 from conformation.organs.fitting import VERTICAL_RANGE, Placement, incisor_depth, labial_z, mouth_interior, mouth_of
 from conformation.organs.jaw import JawEstimate, jaw_motion
 from conformation.organs.meshes import Mesh
+from conformation.organs.shading import shaded
 from conformation.organs.soft import cavity, cavity_jaw_weights, tongue
 from runtime.organs import rigid_transform
 from runtime.package import LinearMotion, Organ, RigidMotion
@@ -287,7 +288,8 @@ def build_organs(face, jaw, *, occlusion=None, interior=None, margin=MARGIN_MM, 
         head.vertices, _cavity_basis(motion, names, cavity_jaw_weights(mesh.vertices)),
         FaceSweep.around(face.mean, face.basis, face.faces, jaw_poses, as_organ, reach=SWEEP_REACH_MM),
         occlusion=occlusion, margin=CAVITY_MARGIN_MM, z_min=front_z_min)
-    organs = [teeth[0], teeth[1], soft[0], soft[1], soft[2], _cavity_organ(pushed, head.faces, basis, occlusion)]
+    organs = [shaded(o) for o in (teeth[0], teeth[1], soft[0], soft[1], soft[2])]
+    organs.append(_cavity_organ(pushed, head.faces, basis, occlusion))
     # The whole box [-3, 3]^P as well, jaw_open below occlusion included (the face closing past
     # the teeth: no pose a jaw takes, reported for what it is).
     box = sweep_clearance(face.mean, face.basis, face.faces, names, teeth, sweep_alphas(face.parameters, steps=steps),

@@ -171,13 +171,15 @@ def _motion_key(motion):
 
 
 def merged_by_motion(organs):
-    """The organs to draw: untextured rigid organs with the same motion merged into one.
+    """The organs to draw: rigid organs with the same motion merged into one.
 
-    A merged organ has the parts' vertices and faces one after the other and samples a palette
-    texture (one texel per part, each part's UVs at its texel's centre, where linear filtering
-    returns the texel itself), so the upper teeth and gums are one draw, the lower teeth, gums
-    and tongue another: fewer draws and state changes per frame, the same image up to 8-bit
-    rounding of the colours. Linear and textured organs stay as they are.
+    A merged organ has the parts' vertices and faces one after the other and samples an atlas
+    texture: the parts' strips side by side, each part's UVs mapped into its own strip between
+    its first and last texel centres (where linear filtering reads only that strip); a plain
+    colour is a strip of one texel. So the upper teeth and gums are one draw, the lower teeth,
+    gums and tongue another: fewer draws and state changes per frame, the same image up to 8-bit
+    rounding of the colours (a texture shorter than the tallest repeats its rows). Linear organs
+    stay as they are.
 
     Returns
     -------
@@ -187,7 +189,7 @@ def merged_by_motion(organs):
 
     groups, out = {}, []
     for organ in organs:
-        if isinstance(organ.motion, RigidMotion) and organ.texture is None:
+        if isinstance(organ.motion, RigidMotion):
             key = _motion_key(organ.motion)
             if key not in groups:
                 groups[key] = []
@@ -203,16 +205,32 @@ def merged_by_motion(organs):
         if len(item) == 1:
             merged.append(item[0])
             continue
-        n = len(item)
-        palette = np.round(np.clip([list(o.colour) for o in item], 0.0, 1.0) * 255.0).astype(np.uint8)[None]
+        strips = [_strip(o) for o in item]
+        height = max(strip.shape[0] for strip in strips)
+        # Rows resampled to the tallest strip (nearest row): a colour's one row, repeated.
+        strips = [strip[np.arange(height) * strip.shape[0] // height] for strip in strips]
+        widths = np.array([strip.shape[1] for strip in strips])
+        start, total = np.cumsum(widths) - widths, float(widths.sum())
+        uvs = []
+        for k, o in enumerate(item):
+            uv = np.tile([0.5, 0.5], (len(o.vertices), 1)) if o.texture is None else np.asarray(o.uv, np.float64)
+            u = (start[k] + 0.5 + np.clip(uv[:, 0], 0.0, 1.0) * (widths[k] - 1)) / total
+            uvs.append(np.stack([u, uv[:, 1]], axis=1))
         offsets = np.cumsum([0] + [len(o.vertices) for o in item])
-        uv = np.concatenate([np.tile([(k + 0.5) / n, 0.5], (len(o.vertices), 1)) for k, o in enumerate(item)])
         merged.append(Organ(name="+".join(o.name for o in item),
                             vertices=np.concatenate([np.asarray(o.vertices, np.float32) for o in item]),
                             faces=np.concatenate([np.asarray(o.faces, np.int32) + offsets[k]
                                                   for k, o in enumerate(item)]).astype(np.int32),
-                            motion=item[0].motion, uv=uv.astype(np.float32), texture=palette))
+                            motion=item[0].motion, uv=np.concatenate(uvs).astype(np.float32),
+                            texture=np.ascontiguousarray(np.concatenate(strips, axis=1))))
     return merged
+
+
+def _strip(organ):
+    """(H, W, 3) uint8: an organ's texture, or its colour as one texel."""
+    if organ.texture is None:
+        return np.round(np.clip(np.asarray(organ.colour, np.float64), 0.0, 1.0) * 255.0).astype(np.uint8)[None, None]
+    return np.asarray(organ.texture, dtype=np.uint8)[..., :3]
 
 
 class OrganSet:
