@@ -29,11 +29,14 @@ from runtime.model import vertex_normals
 from runtime.organs import rigid_transform, step_indices
 from runtime.package.records import LinearMotion, RigidMotion
 
-__all__ = ["MOUTH_LANDMARKS", "OrganDrawable", "OrganSet", "check_organ", "merged_by_motion"]
+__all__ = ["INNER_LIP_FDP", "MOUTH_LANDMARKS", "OrganDrawable", "OrganSet", "check_organ", "merged_by_motion"]
 
 #: Landmarks whose projected box (padded) holds the mouth's opening in any view: organs are
 #: only ever seen through it, so their fragments elsewhere (hidden behind the face) are skipped.
 MOUTH_LANDMARKS = ("cheilion_l", "cheilion_r", "labrale_superius", "labrale_inferius")
+#: The inner lip contour's feature points (corners, midpoints, midway to the corners): the rim of
+#: the opening itself, a box a third the height of the outer one, used when the package has them.
+INNER_LIP_FDP = ("2.2", "2.3", "2.4", "2.5", "2.6", "2.7", "2.8", "2.9")
 #: Padding of that box: this fraction of its larger side, plus a few pixels.
 MOUTH_PAD = (0.06, 2)
 
@@ -119,8 +122,13 @@ class OrganDrawable:
                 height, width, channels = image.shape
                 # Row 0 (the image's top) first, as the head's textures: the shader samples (u, 1 - v).
                 self._texture = keep(ctx.texture((width, height), channels, image))
-                self._texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
-                self._texture.build_mipmaps()
+                if height == 1:
+                    # A strip of colours (a shade's gradient, the merged parts' atlas): bilinear
+                    # reads it exactly; trilinear would fetch twice the texels for nothing.
+                    self._texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+                else:
+                    self._texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+                    self._texture.build_mipmaps()
                 set_uniform(self._program, "u_albedo", _TEXTURE_UNIT)
             index = keep(ctx.buffer(faces.tobytes()))
             self._vao = keep(ctx.vertex_array(self._program, surface_content(self._program, vertices, uv),
@@ -242,15 +250,21 @@ class OrganSet:
     package : runtime.package.ConformationPackage
     parameter_names : sequence of str
 
-    Without the :data:`MOUTH_LANDMARKS` the organs are drawn unscissored.
+    The box is the projected rim of the opening (:data:`INNER_LIP_FDP`), else the lips' outer
+    box (:data:`MOUTH_LANDMARKS`); without either the organs are drawn unscissored.
     """
 
     def __init__(self, ctx, package, parameter_names):
         self.ctx = ctx
         self.organs = []
         landmarks = getattr(package, "landmarks", {})
-        if all(name in landmarks for name in MOUTH_LANDMARKS):
+        fdp = getattr(package, "fdp", None) or {}
+        rows = None
+        if all(name in fdp for name in INNER_LIP_FDP):
+            rows = [fdp[name] for name in INNER_LIP_FDP]
+        elif all(name in landmarks for name in MOUTH_LANDMARKS):
             rows = [landmarks[name] for name in MOUTH_LANDMARKS]
+        if rows is not None:
             self._mouth_mean = np.asarray(package.mean, dtype=np.float64)[rows]
             self._mouth_basis = np.asarray(package.basis, dtype=np.float64)[:, rows]
         else:
