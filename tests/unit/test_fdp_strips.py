@@ -35,3 +35,16 @@ def test_the_side_strips_sit_symmetrically_about_the_mouth_centre(phantom):
         assert cx - v[fdp[right], 0] == pytest.approx(0.25 * w, abs=0.06 * w)
     for mid in ("2.2", "2.3", "8.1", "8.2", "9.15", "2.10", "2.1"):
         assert abs(v[fdp[mid], 0] - cx) < 0.06 * w
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_the_inner_lip_midpoints_sit_one_above_the_other_on_the_midline(seed):
+    # Their sideways offset would stay in every bilabial contact (runtime.contacts keeps it).
+    from conformation.phantom.head import phantom_package
+
+    package = phantom_package(seed, texture_size=16, organs=False)
+    fdp = fdp_from_geometry(package.mean, package.landmarks)
+    centre = 0.5 * (package.mean[package.landmarks["cheilion_l"]] + package.mean[package.landmarks["cheilion_r"]])
+    up, down = package.mean[fdp["2.2"]], package.mean[fdp["2.3"]]
+    assert abs(up[0] - down[0]) < 1.0 and abs(0.5 * (up[0] + down[0]) - centre[0]) < 2.5
+    assert up[1] > down[1] and abs(up[2] - down[2]) < 3.0
