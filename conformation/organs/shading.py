@@ -20,8 +20,8 @@ __all__ = ["GRADIENT_TEXELS", "SHADES", "shaded"]
 
 #: organ -> (front colour, back colour), linear RGB in [0, 1].
 SHADES = {
-    "upper_teeth": ((0.93, 0.88, 0.78), (0.44, 0.37, 0.32)),
-    "lower_teeth": ((0.91, 0.86, 0.76), (0.42, 0.35, 0.31)),
+    "upper_teeth": ((0.97, 0.93, 0.84), (0.48, 0.41, 0.35)),
+    "lower_teeth": ((0.95, 0.91, 0.82), (0.46, 0.39, 0.34)),
     "upper_gums": ((0.78, 0.40, 0.42), (0.38, 0.16, 0.18)),
     "lower_gums": ((0.78, 0.40, 0.42), (0.38, 0.16, 0.18)),
     "tongue": ((0.72, 0.36, 0.38), (0.32, 0.12, 0.14)),
@@ -29,7 +29,7 @@ SHADES = {
 #: Texels along the gradient.
 GRADIENT_TEXELS = 32
 #: The gradient's shape: u ** GAMMA, so the front crowns stay light and the shade falls further back.
-GAMMA = 0.8
+GAMMA = 1.5
 
 
 def gradient(front, back, texels=GRADIENT_TEXELS):

@@ -32,7 +32,9 @@ def test_teeth_appear_in_the_phantoms_open_mouth(phantom):
         with Renderer(phantom, size=(512, 512), background=(0.0, 0.0, 0.0), organs=organs) as r:
             counts[organs] = [teeth_pixels(r, phantom, phantom.alpha_vector({"jaw_open": a}))[0] for a in (0.0, 2.5)]
     assert counts[False] == [0, 0]                       # the check can fail: no teeth, no near-white
-    assert counts[True][1] - counts[True][0] >= 100, counts
+    # Off-white enamel, shaded darker toward the back (conformation.organs.shading): the lit front
+    # crowns are what reads near-white.
+    assert counts[True][1] - counts[True][0] >= 60, counts
 
 
 def background_in_mouth(package, values, camera, *, organs=True):

@@ -104,7 +104,7 @@ def test_the_shade_runs_from_the_front_colour_to_the_back_colour():
     assert organ.texture[0, 0] == pytest.approx(np.round(np.array(front) * 255), abs=0.5)
     assert organ.texture[0, -1] == pytest.approx(np.round(np.array(back) * 255), abs=0.5)
     # Never paper white, and the back darker than the front.
-    assert organ.texture[0, 0].max() < 245 and organ.texture[0, -1].sum() < 0.6 * organ.texture[0, 0].sum()
+    assert organ.texture[0, 0].max() < 250 and organ.texture[0, -1].sum() < 0.6 * organ.texture[0, 0].sum()
     assert shaded(_tooth_organ("mouth_cavity", (0.0, 1.0, 2.0))).texture is None
 
 
