@@ -40,6 +40,9 @@ INNER_LIP_FDP = ("2.2", "2.3", "2.4", "2.5", "2.6", "2.7", "2.8", "2.9")
 #: Padding of that box: this fraction of its larger side, plus a few pixels.
 MOUTH_PAD = (0.06, 2)
 
+#: Linear organs up to this many vertices are articulated on the CPU (:class:`_CpuArticulation`).
+CPU_ARTICULATION_VERTICES = 4096
+
 # Texture unit of an organ's own texture (the head's albedo unit: one texture per draw).
 _TEXTURE_UNIT = 2
 
@@ -108,7 +111,10 @@ class OrganDrawable:
         defines = {"N_TEXTURES": int(textured), "N_TEXTURES_ARRAY": 1, "BLEND_PER_FRAGMENT": 0, "SINGLE_LAYER": 0}
         try:
             self._program = keep(surface_program(ctx, defines, organ.colour if not textured else (1.0, 1.0, 1.0)))
-            if self._rigid is None:
+            if self._rigid is None and len(organ.vertices) <= CPU_ARTICULATION_VERTICES:
+                self._articulation = _CpuArticulation(ctx, organ.vertices, organ.motion.basis, faces)
+                vertices = self._articulation.output
+            elif self._rigid is None:
                 self._articulation = ArticulationPass(ctx, organ.vertices, organ.motion.basis, faces)
                 vertices = self._articulation.output
             else:
@@ -169,6 +175,40 @@ class OrganDrawable:
             self._articulation.release()
             self._articulation = None
         self._objects.release()
+
+
+class _CpuArticulation:
+    """A small linear organ articulated in numpy (``V + sum_k alpha_k B_k`` and its area-weighted
+    vertex normals, as :class:`runtime.gl.articulation.ArticulationPass` computes them on the
+    GPU) and written into its vertex buffer: for the mouth cavity's few hundred vertices one
+    transform-feedback pass costs a software rasteriser more than the arithmetic."""
+
+    def __init__(self, ctx, vertices, basis, faces):
+        self._mean = np.asarray(vertices, dtype=np.float64)
+        self._basis = np.asarray(basis, dtype=np.float64)
+        self._faces = np.asarray(faces)
+        self._alpha = None
+        self.output = ctx.buffer(reserve=len(self._mean) * 6 * 4, dynamic=True)
+
+    def update(self, alpha):
+        alpha = np.asarray(alpha, dtype=np.float64)
+        if self._alpha is not None and np.array_equal(alpha, self._alpha):
+            return
+        # x[v, c] = V[v, c] + sum_k alpha[k] B[k, v, c]
+        positions = self._mean + np.einsum("k,kvc->vc", alpha, self._basis)
+        data = np.hstack([positions, vertex_normals(positions, self._faces)]).astype(np.float32)
+        self.output.write(np.ascontiguousarray(data).tobytes())
+        self._alpha = alpha.copy()
+
+    def read(self):
+        """The output buffer as ((V, 3) positions mm, (V, 3) unit normals), float32 copies."""
+        data = np.frombuffer(self.output.read(), dtype=np.float32).reshape(len(self._mean), 2, 3)
+        return data[:, 0].copy(), data[:, 1].copy()
+
+    def release(self):
+        if self.output is not None:
+            self.output.release()
+            self.output = None
 
 
 def _motion_key(motion):
