@@ -33,8 +33,13 @@ def test_organs_are_nodes_under_the_face_with_their_meshes_and_materials(phantom
         primitive = mesh["primitives"][0]
         positions = accessor_array(doc, blob, primitive["attributes"]["POSITION"])
         np.testing.assert_allclose(positions * 1e3, organ.vertices, atol=1e-3)
-        colour = doc["materials"][primitive["material"]]["pbrMetallicRoughness"]["baseColorFactor"]
-        np.testing.assert_allclose(colour[:3], organ.colour)
+        pbr = doc["materials"][primitive["material"]]["pbrMetallicRoughness"]
+        if organ.texture is None:
+            np.testing.assert_allclose(pbr["baseColorFactor"][:3], organ.colour)
+        else:                                   # the shaded organs: their gradient and its UVs
+            assert "baseColorTexture" in pbr
+            uv = accessor_array(doc, blob, primitive["attributes"]["TEXCOORD_0"])
+            np.testing.assert_allclose(uv[:, 0], organ.uv[:, 0], atol=1e-6)
     cavity = doc["meshes"][doc["nodes"][names.index("mouth_cavity")]["mesh"]]["primitives"][0]
     assert len(cavity["targets"]) == phantom.n_parameters
     delta = accessor_array(doc, blob, cavity["targets"][0]["POSITION"])
