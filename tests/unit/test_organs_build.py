@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from conformation.organs.build import MAX_PUSH_MM
 from conformation.phantom.head import make_phantom
 from conformation.phantom.motion import AMPLITUDES
 
@@ -48,7 +49,12 @@ def test_a_built_package_has_the_organs_and_keeps_them_through_a_save(built, tmp
     assert [o.name for o in package.organs] == ["upper_teeth", "lower_teeth", "upper_gums", "lower_gums", "tongue",
                                                 "mouth_cavity"]
     report = result.summary["organs"]
-    assert report["clearance"]["minimum_mm"] >= 0.0
+    # The upper incisors at the depth the landmarks give, moved back at most MAX_PUSH_MM by the
+    # sweep (a retracted lip over the upper crowns is reported, not paid for); the lower ones
+    # keep behind the lips over the sweep.
+    depth = report["placement"]["incisor_depth"]["labial_z_mm"]
+    assert depth - MAX_PUSH_MM - 0.05 <= report["placement"]["upper_labial_z_mm"] <= depth + 0.05
+    assert report["clearance"]["per_organ_mm"]["lower_teeth"] >= 0.0
     # The teeth meet at the neutral frame's alpha: the jaw is clamped there.
     neutral = result.summary["neutral_alpha"]
     step = package.organ("lower_teeth").motion.steps[0]
