@@ -9,7 +9,7 @@
 // vertices at a time, far cheaper than texel fetches. The T normal coefficients do not fit
 // in the 16 attributes GL guarantees; they live in u_normal_terms, an RGBA32F texture
 // 2^NORMAL_TEXTURE_SHIFT texels wide (define), texel v * T + t holding the coefficient of monomial t of vertex v (order of
-// runtime.normals.normal_coefficients: c0, c_k, then c_kl for k <= l, row-major).
+// runtime.geometry.normals.normal_coefficients: c0, c_k, then c_kl for k <= l, row-major).
 
 BASIS_ATTRIBUTES
 in vec3 in_mean;
@@ -20,13 +20,13 @@ uniform float u_alpha[N_PARAMS_ARRAY];
 uniform float u_monomials[N_NORMAL_TERMS];
 uniform sampler2D u_normal_terms;
 
-// P(alpha) = M + sum_k alpha_k A_k   (Eq. 4; runtime.model.articulate)
+// P(alpha) = M + sum_k alpha_k A_k   (Eq. 4; runtime.geometry.model.articulate)
 vec3 articulated_position() {
     return in_mean + BASIS_SUM;
 }
 
 // Exact area-weighted vertex normal: n = c0 + sum_k a_k c_k + sum_{k<=l} a_k a_l c_kl,
-// normalised; (0, 0, 1) where it vanishes (runtime.model.vertex_normals).
+// normalised; (0, 0, 1) where it vanishes (runtime.geometry.model.vertex_normals).
 vec3 articulated_normal(int vertex) {
     int first = vertex * N_NORMAL_TERMS;
     vec3 n = vec3(0.0);

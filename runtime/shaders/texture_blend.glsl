@@ -1,11 +1,11 @@
-// Texture blending (runtime.model.blend_textures), shared by the head's fragment shader
+// Texture blending (runtime.geometry.model.blend_textures), shared by the head's fragment shader
 // (head.frag, per-fragment blending) and the blend pass (blend_quad.frag, per-texel blending
 // into the albedo texture, and the read-back tests).
 //
 // Defines: N_TEXTURES (K), N_TEXTURES_ARRAY (max(K, 1)).
 // u_textures holds the package's K images as layers, image row y at texel row y (row 0, the
 // top of the image, was uploaded first), with mipmaps. u_texture_weights are
-// runtime.model.texture_weights(...) (already clamped/normalised for 'convex'; as is for
+// runtime.geometry.model.texture_weights(...) (already clamped/normalised for 'convex'; as is for
 // 'linear'), computed on the CPU each frame.
 
 uniform sampler2DArray u_textures;
