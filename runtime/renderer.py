@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.camera import Camera, articulation_bounds, preset_camera
+from runtime.camera import PRESETS, VIEWS, Camera, articulation_bounds, orbit_direction, preset_camera, view_bounds
 from runtime.pose import bounds_centre, check_pose
 from runtime.gl.articulation import ArticulationPass
 from runtime.gl.blending import (
@@ -60,8 +60,19 @@ class Renderer:
     size : (int, int)
         (width, height) of :meth:`render`'s image, pixels.
     camera : {'front', 'three_quarter', 'profile'} or Camera
-        A preset is fitted to the mean shape and every mode at +-2 SD (see
-        :func:`runtime.camera.preset_camera`); a head pose never moves it.
+        A preset is fitted to the view's region over the mean shape and every mode at +-2 SD
+        (see :func:`runtime.camera.preset_camera`); a head pose never moves it (but
+        :meth:`frame_poses` fits it to a track's poses). A Camera is used as it is, and then
+        ``view``, ``zoom`` and ``orbit`` must keep their defaults.
+    view : {'full', 'upper', 'head'}
+        What a preset frames: the whole mesh (default), the head and shoulders, or the head
+        (chin to the top of the skull, found from the package's landmarks or FDP points; the
+        whole mesh without them). See :func:`runtime.camera.view_bounds`.
+    zoom : float
+        Magnification of the preset's framing (1: as fitted; 2: twice as large), 0.1 to 10.
+    orbit : (float, float)
+        (yaw, pitch) in degrees added to the preset's direction: yaw toward the subject's left,
+        pitch from above (|pitch| <= 80).
     samples : int
         MSAA samples of the offscreen framebuffer (0 or 1: no multisampling).
     background : (3,) or (4,) float in [0, 1], optional
@@ -105,7 +116,8 @@ class Renderer:
     (4, 4) rigid model matrix in mm for the whole head; None is the identity.
     """
 
-    def __init__(self, package, *, size=(512, 512), camera="front", samples=4, background=None,
+    def __init__(self, package, *, size=(512, 512), camera="front", view="full", zoom=1.0, orbit=(0.0, 0.0),
+                 samples=4, background=None,
                  transparent=False, cull_back_faces=True, texture_blending="auto", organs=True, backend="auto",
                  context=None, framebuffer=None):
         check_package(package)
@@ -129,12 +141,9 @@ class Renderer:
         self.n_textures = 0 if textures is None else int(np.asarray(textures.images).shape[0])
         self._texture_weight_matrix = None if textures is None else np.asarray(textures.weights, dtype=np.float64)
         bounds = articulation_bounds(package.mean, package.basis)
-        if isinstance(camera, str):
-            camera = preset_camera(camera, bounds, aspect=width / height)
-        elif not isinstance(camera, Camera):
-            raise RendererError(f"camera must be a preset name or a Camera, got {camera!r}")
-        self.camera = camera
         self.bounds = bounds
+        self._framing = self._check_framing(package, camera, view, zoom, orbit)
+        self.camera = camera if self._framing is None else self._fit_camera(None)
 
         self._platform = None
         self._owns_context = context is None
@@ -164,6 +173,74 @@ class Renderer:
         finally:
             if host is not None:  # creating a context made it current: give the caller's back
                 self._scope.give_back(host.without(own)) if self._scope else host.restore()
+
+    def _check_framing(self, package, camera, view, zoom, orbit):
+        """What a preset frames (name, region, zoom, orbit); None for an explicit Camera."""
+        if isinstance(camera, Camera):
+            if view != "full" or zoom != 1.0 or tuple(orbit) != (0.0, 0.0):
+                raise RendererError("view, zoom and orbit frame a preset camera; an explicit Camera is used as given")
+            return None
+        if not isinstance(camera, str) or camera not in PRESETS:
+            raise RendererError(f"camera must be one of {PRESETS} or a Camera, got {camera!r}")
+        if view not in VIEWS:
+            raise RendererError(f"view must be one of {VIEWS}, got {view!r}")
+        try:
+            orbit = tuple(float(a) for a in orbit)
+            if len(orbit) != 2:
+                raise ValueError
+            orbit_direction(camera, orbit)
+            zoom = float(zoom)
+            preset_camera(camera, self.bounds, zoom=zoom)  # checks the zoom's range
+        except (TypeError, ValueError) as error:
+            raise RendererError(f"orbit must be (yaw, pitch) degrees, |pitch| <= 80, and zoom in [0.1, 10]: {error}") from None
+        region = self.bounds if view == "full" else view_bounds(
+            view, package.mean, package.basis, landmarks=package.landmarks, fdp=package.fdp)
+        return {"name": camera, "view": view, "region": region, "zoom": zoom, "orbit": orbit}
+
+    def _fit_camera(self, poses):
+        framing = self._framing
+        width, height = self.size
+        return preset_camera(framing["name"], framing["region"], aspect=width / height, orbit=framing["orbit"],
+                             zoom=framing["zoom"], poses=poses)
+
+    @property
+    def view(self):
+        """What the preset camera frames ('head', 'upper', 'full'); None for an explicit Camera."""
+        return None if self._framing is None else self._framing["view"]
+
+    @property
+    def view_region(self):
+        """((3,), (3,)) float64 box, mm, that the preset frames (None for an explicit Camera)."""
+        return None if self._framing is None else self._framing["region"]
+
+    def frame_poses(self, poses):
+        """Fit the preset camera so the view's region stays in the image through these head poses.
+
+        ``head`` and ``upper`` views frame the union of their region's box moved by every pose
+        (a turned or nodding head stays whole in the picture); ``full`` keeps its unposed
+        framing (its margin covers the poses a track carries), as does an explicit Camera.
+        Playback calls this once per track, so the camera holds still during it.
+
+        Parameters
+        ----------
+        poses : (N, 4, 4) float array or sequence of (4, 4) or None, optional
+            Rigid model matrices, mm (:func:`runtime.pose.pose_matrix`); None entries and None
+            (no poses) are the identity.
+
+        Returns
+        -------
+        Camera
+            The camera now used.
+        """
+        self._check_alive()
+        if self._framing is None or self._framing["view"] == "full":
+            return self.camera
+        matrices = None
+        if poses is not None:
+            matrices = [np.eye(4) if pose is None else check_pose(pose) for pose in poses]
+            matrices = np.stack(matrices) if matrices else None
+        self.camera = self._fit_camera(matrices)
+        return self.camera
 
     def _check_samples(self, samples):
         samples = int(samples)

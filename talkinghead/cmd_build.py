@@ -54,7 +54,8 @@ def register_build(subparsers, formatter):
                         "six parameters (7 or more frames), else convex; without photos the generic's\n"
                         "texture is used whatever the choice")
     parser.add_argument("--texture-size", type=int,
-                        help="texels (square) of the fitted textures (default: the generic texture's, else 1024)")
+                        help="texels (square) of the package's textures: the fitted ones, or the generic's own\n"
+                        "texture resampled (default: the generic texture's size, else 1024)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=run_build)
 

@@ -1,4 +1,4 @@
-"""Playing subcommands: ``demo`` (the phantom says a sentence), ``play`` (a track, a ``.fap``
+"""Playing subcommands: ``demo`` (the example speaker says a sentence), ``play`` (a track, a ``.fap``
 stream or phoneme timings to video) and ``stream`` (parameter lines from stdin, live).
 
 The tracks ``play`` reads come from :mod:`talkinghead.inputs` already on the package, so
@@ -18,35 +18,59 @@ from .errors import UserError
 __all__ = ["register_demo", "register_play", "register_stream"]
 
 
+#: What ``demo`` says unless ``--text`` says otherwise (about 4 s at eSpeak NG's 175 wpm).
+DEMO_TEXT = "Hello! I am a talking head. Bob's mother fed me a warm bowl of soup."
+
+
 def register_demo(subparsers, formatter):
     parser = subparsers.add_parser(
         "demo",
-        help="write demo.mp4: the phantom speaker saying a sentence",
-        description="Generate the synthetic phantom speaker and make it say the built-in sentence.\n"
-        "Needs no data files and no GPU.",
+        help="write demo.mp4: the example speaker saying a sentence, with its voice",
+        description="Make the example speaker (the Face Cap performance on the scanned Lee Perry-Smith head,\n"
+        "shipped with talkinghead) say a sentence with eSpeak NG, as `say` does: an MP4 with the speech\n"
+        "as its audio, framed on the face. Needs no data files and no GPU.",
         formatter_class=formatter,
     )
     parser.add_argument("-o", "--output", type=Path, default=Path("demo.mp4"), help="output video (.mp4)")
-    parser.add_argument("--seed", type=options.seed, default=0, help="phantom anatomy seed")
+    parser.add_argument("--speaker", default="example", metavar="PKG",
+                        help="conformation package (.cpkg) to speak with; 'example' is the shipped speaker")
+    parser.add_argument("--text", default=DEMO_TEXT, help="what to say")
+    parser.add_argument("--voice", default="en-us", help="eSpeak NG voice (en-us, en-gb, de, fr, ...)")
     parser.add_argument("--fps", type=options.frame_rate, default=25.0, help="frames per second")
-    options.add_view_options(parser)
+    options.add_view_options(parser, view="head")
     options.add_quiet(parser)
     parser.set_defaults(run=run_demo)
 
 
 def run_demo(args):
-    from conformation.phantom.speaker import build_phantom_speaker
-    from runtime.lipsync.coarticulation import sentence_track
+    import tempfile
 
-    # The real pipeline: a phantom motion-capture session, built into a package, then played.
+    from runtime.package import load_package
+    from speech.audio import write_wav
+    from speech.espeak import synthesise
+
+    from .inputs import mouth_package, phones_track
+
+    if args.output.suffix.lower() not in (".mp4", ".m4v", ".mov"):
+        raise UserError(f"{args.output}: expected a video (.mp4), found {args.output.suffix or 'no suffix'!r}")
     started = time.perf_counter()
-    package = build_phantom_speaker(args.seed, quiet=args.quiet)
+    # say's path: eSpeak NG's phone timings, the coarticulated track with the lip contacts, the
+    # speech as the video's audio.
+    package = load_package(args.speaker)
+    synthesis = synthesise(args.text, voice=args.voice)
+    track_package = mouth_package(package, where=args.speaker, report=(lambda _: None) if args.quiet else print)
+    track = phones_track(synthesis.phones, package, track_package, args.fps)
+    with tempfile.TemporaryDirectory(prefix="talkinghead-demo-") as tmp:
+        wav = Path(tmp) / "speech.wav"
+        write_wav(wav, synthesis.samples, synthesis.sample_rate)
+        result = playback.play(package, track, args.output, fps=args.fps, view=options.view_of(args), audio=wav,
+                               duration=synthesis.duration, quiet=args.quiet)
     if not args.quiet:
-        print(f"built {package.speaker} from a phantom session: {package.n_vertices} vertices "
-              f"({time.perf_counter() - started:.1f} s)")
-    track = sentence_track("demo", fps=args.fps)
-    result = playback.play(package, track, args.output, fps=args.fps, view=options.view_of(args), quiet=args.quiet)
-    _report(result, args.quiet)
+        spoken = sum(1 for p in synthesis.phones if p.phone != "sil")
+        print(f"speaker {package.speaker!r} ({args.speaker}) said {args.text!r}: {spoken} phones, eSpeak NG "
+              f"{args.voice} ({time.perf_counter() - started:.1f} s)")
+        print(f"wrote {result.output}: {result.frames} frames, {result.duration:.2f} s at {result.fps:g} fps, "
+              f"{args.size[0]}x{args.size[1]}, {args.view} view, with the speech as audio")
 
 
 def register_play(subparsers, formatter):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["add_max_frames", "add_quiet", "add_view_options", "colour", "frame_rate", "image_size",
+__all__ = ["add_framing", "add_max_frames", "add_quiet", "add_view_options", "colour", "orbit", "zoom", "frame_rate", "image_size",
            "non_negative_number", "package_output", "positive_number", "seed", "view_of", "whole_number"]
 
 
@@ -126,13 +126,58 @@ def add_max_frames(parser):
                         help="refuse a request for more frames than this, before any work")
 
 
-def add_view_options(parser):
-    """The view options of everything that renders: size, camera, MSAA, background, backend."""
+def zoom(text):
+    """A zoom factor: a number from 0.1 to 10 (1: the view as fitted)."""
+    from runtime.camera import ZOOM_RANGE
+
+    value = positive_number(text)
+    if not ZOOM_RANGE[0] <= value <= ZOOM_RANGE[1]:
+        raise argparse.ArgumentTypeError(f"expected a zoom from {ZOOM_RANGE[0]:g} to {ZOOM_RANGE[1]:g}, found {text!r}")
+    return value
+
+
+zoom.show = positive_number.show
+
+
+def orbit(text):
+    """``YAW,PITCH`` in degrees: the camera turned about the head (pitch within +-80)."""
+    from runtime.camera import MAX_ORBIT_PITCH
+
+    try:
+        yaw, pitch = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected YAW,PITCH in degrees such as 30,10, found {text!r}") from None
+    if not (math.isfinite(yaw) and math.isfinite(pitch) and abs(pitch) <= MAX_ORBIT_PITCH):
+        raise argparse.ArgumentTypeError(f"expected a finite YAW and a PITCH within +-{MAX_ORBIT_PITCH:g} degrees, "
+                                         f"found {text!r}")
+    return yaw, pitch
+
+
+orbit.show = lambda angles: f"{angles[0]:g},{angles[1]:g}"
+
+#: --view choices (runtime.camera.VIEWS, listed here so the parser needs no runtime import).
+VIEWS = ("head", "upper", "full")
+
+
+def add_framing(group, *, view="full"):
+    """``--view``, ``--zoom`` and ``--orbit`` on a parser or argument group: what the camera
+    frames, how close, from where (``batch``: the defaults of jobs that do not say)."""
+    group.add_argument("--view", choices=VIEWS, default=view,
+                       help="what the camera frames: head (the face filling the frame, the whole head kept in\n"
+                       "view through the track's head pose), upper (head and shoulders), full (the whole mesh)")
+    group.add_argument("--zoom", type=zoom, default=1.0, metavar="Z", help="magnify the view (2: twice as large)")
+    group.add_argument("--orbit", type=orbit, default=(0.0, 0.0), metavar="YAW,PITCH",
+                       help="turn the camera about the head, degrees: yaw toward the subject's left, pitch from above")
+
+
+def add_view_options(parser, *, view="full"):
+    """The view options of everything that renders: size, camera, framing, MSAA, background, backend."""
     group = parser.add_argument_group("view")
     group.add_argument("--size", type=image_size, default=(512, 512), metavar="WxH", help="image size in pixels")
     group.add_argument(
         "--camera", choices=("front", "three_quarter", "profile"), default="front", help="camera preset"
     )
+    add_framing(group, view=view)
     group.add_argument("--samples", type=int, choices=(0, 2, 4, 8), default=4, help="MSAA samples (0: off)")
     group.add_argument(
         "--background", type=colour, default=(1.0, 1.0, 1.0), metavar="#RRGGBB",
@@ -149,7 +194,8 @@ def view_of(args):
     from .playback import View
 
     return View(
-        size=args.size, camera=args.camera, samples=args.samples, background=args.background, backend=args.backend
+        size=args.size, camera=args.camera, view=args.view, zoom=args.zoom, orbit=tuple(args.orbit),
+        samples=args.samples, background=args.background, backend=args.backend,
     )
 
 

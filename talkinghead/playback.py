@@ -18,10 +18,17 @@ class PlaybackError(InputError):
 
 @dataclass(frozen=True)
 class View:
-    """How to look at the head: the renderer options shared by ``play``, ``render`` and ``demo``."""
+    """How to look at the head: the renderer options shared by ``play``, ``render`` and ``demo``.
+
+    ``view`` ('full', 'upper', 'head'), ``zoom`` and ``orbit`` ((yaw, pitch) degrees) frame the
+    preset camera (see :class:`runtime.renderer.Renderer`).
+    """
 
     size: tuple = (512, 512)
     camera: str = "front"
+    view: str = "full"
+    zoom: float = 1.0
+    orbit: tuple = (0.0, 0.0)
     samples: int = 4
     background: tuple | None = (1.0, 1.0, 1.0)  # None: transparent RGBA
     backend: str = "auto"
@@ -33,7 +40,8 @@ class View:
         if transparent and not allow_transparent:
             raise PlaybackError("a transparent background needs an image output (.png, .exr, .tif), not video")
         return Renderer(
-            package, size=self.size, camera=self.camera, samples=self.samples,
+            package, size=self.size, camera=self.camera, view=self.view, zoom=self.zoom, orbit=self.orbit,
+            samples=self.samples,
             background=None if transparent else self.background, transparent=transparent, backend=self.backend,
         )
 
@@ -143,6 +151,8 @@ def play_on(renderer, package, track, output, *, fps=25.0, audio=None, interpola
                                                    max_frames=max_frames), package)
     frames, pose = split_head_pose(resampled)
     poses = [None] * frames.n_samples if pose is None else head_pose_matrices(pose, head_pose_centre(package))
+    # Every run frames its own poses (a batch worker's renderer may have framed another track's).
+    renderer.frame_poses(None if pose is None else poses)
     started = time.perf_counter()
     width, height = renderer.size
     total = frames.n_samples
@@ -199,6 +209,8 @@ def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=F
                         centre=head_pose_centre(package))
     raw = str(output) == "-"
     with view.renderer(package, allow_transparent=not raw and not _is_video(output)) as renderer:
+        # A stream's poses are not known ahead: frame the head through a margin of turns and nods.
+        renderer.frame_poses(stream_pose_margin(head_pose_centre(package)))
         player = StreamPlayer(renderer, parser, fps=fps, paced=paced, max_frames=max_frames)
         if on_player is not None:
             on_player(player)
@@ -215,6 +227,20 @@ def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=F
             return stats
 
 
+#: The head turns (yaw, degrees) and nods (pitch) a stream's framing keeps in view: a ``head``
+#: view fits the head through every combination, so a live head moving this far stays whole.
+STREAM_YAW, STREAM_PITCH = 20.0, 15.0
+
+
+def stream_pose_margin(centre):
+    """(9, 4, 4) head poses at yaw and pitch 0 and +-:data:`STREAM_YAW` / :data:`STREAM_PITCH`
+    about ``centre`` (mm): the framing margin of a stream, whose poses come later."""
+    from runtime.pose import pose_matrix
+
+    return np.stack([pose_matrix(pitch, yaw, 0.0, centre=centre)
+                     for yaw in (-STREAM_YAW, 0.0, STREAM_YAW) for pitch in (-STREAM_PITCH, 0.0, STREAM_PITCH)])
+
+
 def render_still(package, alpha, output, *, view=View(), head_pose=None):
     """Render one pose to an image file (any format OpenImageIO writes); ``head_pose`` (4, 4)
     turns the head (:func:`runtime.pose.pose_matrix`)."""
@@ -223,6 +249,7 @@ def render_still(package, alpha, output, *, view=View(), head_pose=None):
     if Path(output).suffix.lower() not in IMAGE_SUFFIXES:
         raise PlaybackError(f"{output}: expected an image file ({', '.join(IMAGE_SUFFIXES)})")
     with view.renderer(package) as renderer:
+        renderer.frame_poses(None if head_pose is None else [head_pose])
         write_image(output, renderer.render(alpha, head_pose=head_pose))
 
 

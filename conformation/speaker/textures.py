@@ -17,8 +17,28 @@ from conformation.speaker.settings import BuildError
 __all__ = ["package_textures", "photo_meshes"]
 
 
-def _generic_textures(generic, p):
-    """The package textures without photos: the generic's own, made to fit P parameters.
+def _resized(images, size):
+    """(K, H, W, C) images at ``size`` texels square: mean of each block for a whole factor
+    down (the example speaker's 1024 -> 512), else anti-aliased resampling; dtype kept."""
+    k, h, w, c = images.shape
+    if (h, w) == (size, size):
+        return images
+    if h % size == 0 and w % size == 0:
+        fy, fx = h // size, w // size
+        blocks = images.reshape(k, size, fy, size, fx, c).astype(np.float64).mean(axis=(2, 4))
+    else:
+        from skimage.transform import resize
+
+        scale = 255.0 if images.dtype == np.uint8 else 1.0
+        blocks = resize(images.astype(np.float64) / scale, (k, size, size, c), order=1, anti_aliasing=True) * scale
+    if images.dtype == np.uint8:
+        return np.clip(np.rint(blocks), 0, 255).astype(np.uint8)
+    return blocks.astype(images.dtype)
+
+
+def _generic_textures(generic, p, size=None):
+    """The package textures without photos: the generic's own, made to fit P parameters, at
+    ``size`` texels square when given (``--texture-size``).
 
     A generic with a texture model of its own (a phantom's key textures and their weights)
     keeps it, its weights cut or padded to P + 1 columns; a bare image (a scanned head's colour
@@ -34,6 +54,10 @@ def _generic_textures(generic, p):
     textures = generic.textures
     if textures is None:
         return None, "none (the generic mesh has no texture)"
+    if size is not None:
+        from dataclasses import replace
+
+        textures = replace(textures, images=_resized(np.asarray(textures.images), int(size)))
     k = textures.images.shape[0]
     weights = textures.weights
     if weights is None and k == 1:
@@ -114,13 +138,13 @@ def package_textures(session, generic, settings, model, mean, deformer):
     p = len(model.names)
     photos = session.photos
     if photos is None or requested == "none":
-        textures, how = _generic_textures(generic, p)
+        textures, how = _generic_textures(generic, p, settings.texture_size)
         why = "no photos in the session" if photos is None else "texture model 'none' requested"
         return textures, {"model": "none", "requested": requested, "textures": how, "reason": why}
     alpha = model.scores[photos.frames]
     chosen = requested or _default_texture_model(alpha, p)
     if chosen == "none":
-        textures, how = _generic_textures(generic, p)
+        textures, how = _generic_textures(generic, p, settings.texture_size)
         return textures, {"model": "none", "requested": requested, "textures": how,
                           "reason": f"{photos.n_frames} photo frames: too few for a texture model"}
     if settings.texture_size is not None:

@@ -34,7 +34,7 @@ Rooms: :mod:`.records` (the dataclasses and constants), :mod:`.writing`, :mod:`.
 (the marker model's manifest form) and :mod:`.organs` (the organs' manifest form).
 """
 
-from runtime.package.reading import load_package, read_manifest
+from runtime.package.reading import EXAMPLE, load_package, package_file, read_manifest
 from runtime.package.records import (
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -53,7 +53,7 @@ from runtime.package.records import (
 )
 from runtime.package.writing import manifest_of, save_package
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "MANIFEST", "PARAMETER_DESCRIPTIONS", "PARAMETER_NAMES",
+__all__ = ["EXAMPLE", "FORMAT_NAME", "FORMAT_VERSION", "MANIFEST", "PARAMETER_DESCRIPTIONS", "PARAMETER_NAMES",
            "ConformationPackage", "LinearMotion", "MarkerModel", "Organ", "PackageFormatError", "Parameter",
            "RigidMotion", "RigidStep", "Textures", "load_package",
-           "manifest_of", "read_manifest", "save_package"]
+           "manifest_of", "package_file", "read_manifest", "save_package"]

@@ -22,7 +22,21 @@ from runtime.package.records import (
 )
 from runtime.package.validation import validate_manifest, validate_values
 
-__all__ = ["load_package", "read_manifest"]
+__all__ = ["EXAMPLE", "load_package", "package_file", "read_manifest"]
+
+#: The name that stands for the example speaker shipped in ``runtime/data`` (a file of that name
+#: in the current folder is read instead: an existing path always means itself).
+EXAMPLE = "example"
+
+
+def package_file(path):
+    """``path`` as a Path, or the shipped example package for the name :data:`EXAMPLE`."""
+    path = Path(path)
+    if str(path) == EXAMPLE and not path.is_file():
+        from importlib.resources import files
+
+        return Path(str(files("runtime") / "data" / "example.cpkg"))
+    return path
 
 # A npy header is at most 64 KiB (format 2.0); anything past header + data is foreign content.
 _MAX_NPY_HEADER = 65536 + 16
@@ -35,6 +49,7 @@ def load_package(path):
     Parameters
     ----------
     path : str or Path
+        A ``.cpkg`` file, or ``"example"`` (see :func:`package_file`).
 
     Returns
     -------
@@ -47,7 +62,7 @@ def load_package(path):
     FileNotFoundError
         If ``path`` does not exist.
     """
-    path = Path(path)
+    path = package_file(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such package file")
     with _open_archive(path) as zf:
@@ -86,7 +101,7 @@ def load_package(path):
 
 def read_manifest(path):
     """Only the validated manifest of a package (no arrays are read)."""
-    path = Path(path)
+    path = package_file(path)
     with _open_archive(path) as zf:
         return _read_manifest(path, zf)
 

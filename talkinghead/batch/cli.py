@@ -8,14 +8,15 @@ from pathlib import Path
 
 from runtime.errors import InputError
 
-from ..options import whole_number
+from ..options import add_framing, whole_number
 
 DESCRIPTION = """\
 Render every job of JOBS into OUTDIR: JSON lines (or CSV with the same columns), one job each,
   {"package": "spk1.cpkg", "track": "utt1.csv", "audio": "utt1.wav", "output": "spk1/utt1.mp4"}
 with one driver (track: .csv/.json, fap: .fap, phonemes: .txt/.tsv/.lab, or text: words that
 eSpeak NG speaks, with optional voice and rate, as `talkinghead say` does) and optional size
-("512x512"), fps, camera and samples; relative paths resolve against the jobs file.
+("512x512"), fps, camera, view, zoom, orbit ("30,10") and samples; relative paths resolve
+against the jobs file.
 
 Jobs run on local worker processes (default: one per CPU), each keeping one GL context and
 its loaded packages, or with --ray on Ray actors: alone, a local Ray runtime; --ray auto or
@@ -56,6 +57,7 @@ def register_batch(subparsers, formatter):
         "--backend", choices=("auto", "egl", "osmesa"), default="auto",
         help="headless OpenGL backend of the workers (auto: EGL, then OSMesa)",
     )
+    add_framing(parser.add_argument_group("framing of the jobs that do not give view, zoom or orbit"))
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no closing summary line")
     parser.set_defaults(run=run_batch_command)
 
@@ -77,7 +79,8 @@ def _engine(args):
 def run_batch_command(args):
     from .run import run_batch
 
-    report = run_batch(args.jobs, args.output, engine=_engine(args), quiet=args.quiet)
+    framing = {"view": args.view, "zoom": args.zoom, "orbit": tuple(args.orbit)}
+    report = run_batch(args.jobs, args.output, engine=_engine(args), quiet=args.quiet, framing=framing)
     for record in report.records:
         for warning in record.warnings:
             print(f"talkinghead batch: warning: {record.job}: {warning}", file=sys.stderr)

@@ -40,7 +40,8 @@ class Task:
     @property
     def renderer_key(self):
         """Jobs with equal keys can share one renderer."""
-        return (self.digest, self.job.size, self.job.camera, self.job.samples)
+        return (self.digest, self.job.size, self.job.camera, self.job.view, self.job.zoom, self.job.orbit,
+                self.job.samples)
 
 
 @dataclass(frozen=True)

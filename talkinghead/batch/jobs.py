@@ -5,7 +5,8 @@ A job names a ``package``, exactly one driver (``track``: a ``.csv``/``.json`` p
 by eSpeak NG, as ``talkinghead say`` does, with optional ``voice`` and ``rate``), an ``output``
 relative to the output folder (``.mp4`` or an image pattern such as ``frames/%05d.png``) and
 optionally ``audio`` (not with ``text``: its audio is the speech), ``size`` (``"WxH"`` or
-``[W, H]``), ``fps``, ``camera`` and ``samples``. JSON lines::
+``[W, H]``), ``fps``, ``camera``, ``view``, ``zoom``, ``orbit`` (``"YAW,PITCH"`` or ``[YAW, PITCH]``,
+degrees) and ``samples``. JSON lines::
 
     {"package": "speaker.cpkg", "track": "utt1.csv", "audio": "utt1.wav", "output": "utt1.mp4"}
 
@@ -20,6 +21,7 @@ what concerns the whole file (unreadable, no jobs, an unknown CSV column) raises
 
 from __future__ import annotations
 
+import argparse
 import csv
 import hashlib
 import json
@@ -34,8 +36,12 @@ from runtime.tracks import FAP_SUFFIX, PHONEME_SUFFIXES, TRACK_SUFFIXES
 
 #: Driver field -> the file suffixes it accepts (``text`` holds the words themselves).
 DRIVERS = {"track": TRACK_SUFFIXES, "fap": (FAP_SUFFIX,), "phonemes": PHONEME_SUFFIXES, "text": ()}
-FIELDS = ("package", *DRIVERS, "audio", "output", "size", "fps", "camera", "samples", "voice", "rate")
+FIELDS = ("package", *DRIVERS, "audio", "output", "size", "fps", "camera", "view", "zoom", "orbit", "samples",
+          "voice", "rate")
 CAMERAS = ("front", "three_quarter", "profile")
+VIEWS = ("head", "upper", "full")
+#: What a job's framing is when neither it nor ``batch --view/--zoom/--orbit`` says.
+FRAMING = {"view": "full", "zoom": 1.0, "orbit": (0.0, 0.0)}
 SAMPLES = (0, 2, 4, 8)
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
 # The frame field of an image pattern, as render.images.ImageSequenceWriter takes it.
@@ -72,6 +78,10 @@ class Job:
         (width, height), pixels.
     fps : float
     camera : str
+    view : {'head', 'upper', 'full'}
+    zoom : float
+    orbit : (float, float)
+        (yaw, pitch), degrees.
     samples : int
     voice : str
         eSpeak NG voice of a ``text`` job.
@@ -88,6 +98,9 @@ class Job:
     size: tuple = (512, 512)
     fps: float = 25.0
     camera: str = "front"
+    view: str = "full"
+    zoom: float = 1.0
+    orbit: tuple = (0.0, 0.0)
     samples: int = 4
     voice: str = "en-us"
     rate: int = 175
@@ -108,6 +121,9 @@ class Job:
             "output": self.output, "driver": self.driver, "size": list(self.size), "fps": self.fps,
             "camera": self.camera, "samples": self.samples, "audio": self.audio is not None,
         }
+        # Only a framing other than the default is hashed: jobs written before it existed keep their hash.
+        settings.update({k: list(v) if k == "orbit" else v for k in FRAMING
+                         if (v := getattr(self, k)) != FRAMING[k]})
         if self.driver == "text":
             settings.update(text=self.source, voice=self.voice, rate=self.rate)
         return settings
@@ -131,12 +147,14 @@ class JobList:
     rejected: tuple
 
 
-def read_jobs(path):
+def read_jobs(path, *, framing=None):
     """Read a jobs file (JSON lines, or CSV when its suffix is ``.csv``).
 
     Parameters
     ----------
     path : str or Path
+    framing : dict, optional
+        ``view``, ``zoom``, ``orbit`` of jobs that do not give them (default :data:`FRAMING`).
 
     Returns
     -------
@@ -161,7 +179,7 @@ def read_jobs(path):
         try:
             if isinstance(record, _JobError):
                 raise record
-            job = _job(line, record, base)
+            job = _job(line, record, base, {**FRAMING, **(framing or {})})
             if job.output in owners:
                 raise _JobError(f"output: {job.output!r} is also the output of the job on line {owners[job.output]}")
             owners[job.output] = line
@@ -225,7 +243,7 @@ def _csv_entries(path, text):
         yield rows.line_num, {k: v.strip() for k, v in zip(header, row) if v.strip()}
 
 
-def _job(line, record, base):
+def _job(line, record, base, framing=FRAMING):
     unknown = sorted(set(record) - set(FIELDS))
     if unknown:
         raise _JobError(f"unknown field {unknown[0]!r} (expected {', '.join(FIELDS)})")
@@ -252,13 +270,16 @@ def _job(line, record, base):
     return Job(
         line=line,
         output=_output(record.get("output")),
-        package=_file(record, "package", base),
+        package=_package_file(record, base),
         driver=driver,
         source=source,
         audio=_file(record, "audio", base) if record.get("audio") not in (None, "") else None,
         size=_size(record.get("size", (512, 512))),
         fps=_fps(record.get("fps", 25.0)),
         camera=_choice(record, "camera", CAMERAS, "front"),
+        view=_choice(record, "view", VIEWS, framing["view"]),
+        zoom=_zoom(record.get("zoom", framing["zoom"])),
+        orbit=_orbit(record.get("orbit", framing["orbit"])),
         samples=_samples(record.get("samples", 4)),
         **speech,
     )
@@ -269,6 +290,14 @@ def _file(record, field, base):
     if not isinstance(value, str) or not value:
         raise _JobError(f"{field}: expected a file path, found {value!r}")
     return base / Path(value).expanduser()
+
+
+def _package_file(record, base):
+    """The job's package: a path, or the shipped example for ``"example"`` when no such file is there."""
+    from runtime.package import EXAMPLE, package_file
+
+    path = _file(record, "package", base)
+    return package_file(EXAMPLE) if record["package"] == EXAMPLE and not path.is_file() else path
 
 
 def _output(value):
@@ -312,6 +341,26 @@ def _fps(value):
     if not (math.isfinite(fps) and fps > 0):
         raise _JobError(f"fps: expected a positive frame rate, found {value!r}")
     return fps
+
+
+def _zoom(value):
+    from talkinghead.options import zoom
+
+    try:
+        return zoom(str(_number(value, "zoom")))
+    except argparse.ArgumentTypeError as error:
+        raise _JobError(f"zoom: {error}") from None
+
+
+def _orbit(value):
+    from talkinghead.options import orbit
+
+    if isinstance(value, (list, tuple)) and len(value) == 2 and not any(isinstance(v, (bool, str)) for v in value):
+        value = f"{value[0]},{value[1]}"
+    try:
+        return orbit(value) if isinstance(value, str) else orbit("")
+    except argparse.ArgumentTypeError as error:
+        raise _JobError(f"orbit: {error}") from None
 
 
 def _samples(value):

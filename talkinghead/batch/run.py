@@ -94,7 +94,7 @@ class _Progress:
         self.bar.close()
 
 
-def run_batch(jobs, outdir, *, engine=None, quiet=False, on_progress=None):
+def run_batch(jobs, outdir, *, engine=None, quiet=False, on_progress=None, framing=None):
     """Render every job of a jobs file into ``outdir``.
 
     Parameters
@@ -109,6 +109,8 @@ def run_batch(jobs, outdir, *, engine=None, quiet=False, on_progress=None):
         No progress bar.
     on_progress : callable, optional
         Called with a :class:`ProgressEvent` as workers report frames.
+    framing : dict, optional
+        ``view``, ``zoom``, ``orbit`` of the jobs that do not give them (``batch --view ...``).
 
     Returns
     -------
@@ -123,7 +125,7 @@ def run_batch(jobs, outdir, *, engine=None, quiet=False, on_progress=None):
 
     from .pool import LocalPool
 
-    job_list = read_jobs(jobs)
+    job_list = read_jobs(jobs, framing=framing)
     engine = engine or LocalPool()
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)

@@ -147,7 +147,8 @@ class WorkerState:
 
         def make():
             return Renderer(
-                package, size=job.size, camera=job.camera, samples=job.samples, background=BACKGROUND,
+                package, size=job.size, camera=job.camera, view=job.view, zoom=job.zoom, orbit=job.orbit,
+                samples=job.samples, background=BACKGROUND,
                 backend=self.backend, context=self._ctx,
             )
 

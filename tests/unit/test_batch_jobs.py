@@ -182,6 +182,7 @@ def test_only_a_finished_job_with_the_same_hash_and_its_files_is_current(tmp_pat
 class _Job:
     def __init__(self, line, size=(64, 64)):
         self.line, self.size, self.camera, self.samples = line, size, "front", 4
+        self.view, self.zoom, self.orbit = "full", 1.0, (0.0, 0.0)
 
 
 def test_dispatcher_prefers_the_workers_renderer_and_retries_once_first():
