@@ -64,3 +64,96 @@ def test_bad_cameras_are_refused():
         Camera(eye=(0, 0, 1), target=(0, 0, 0), near=5, far=1)
     with pytest.raises(ValueError, match="preset"):
         preset_camera("top", BOUNDS)
+
+
+# ------------------------------------------------------------------------------- views, orbit, zoom
+
+def _bust():
+    """A head (a 100 x 200 x 100 mm box of points above the chin at y = 0) on shoulders (400 mm
+    wide, below the chin), with a chin landmark: known regions for each view."""
+    rng = np.random.default_rng(0)
+    head = rng.uniform([-50, 0, -50], [50, 200, 50], size=(400, 3))
+    shoulders = rng.uniform([-200, -150, -60], [200, -40, 60], size=(400, 3))
+    chin = np.array([[0.0, 0.0, 50.0]])
+    mean = np.r_[chin, head, shoulders]
+    return mean, np.zeros((1, len(mean), 3)), {"gnathion": 0}
+
+
+def test_head_view_frames_the_head_above_the_chin_and_full_the_whole_mesh():
+    from runtime.camera import view_bounds
+
+    mean, basis, landmarks = _bust()
+    lo, hi = view_bounds("head", mean, basis, landmarks=landmarks)
+    assert lo[1] >= -0.05 * 200 - 1e-9 and hi[1] <= 200 and abs(lo[0]) <= 50 and hi[0] <= 50  # no shoulder point
+    full = view_bounds("full", mean, basis, landmarks=landmarks)
+    np.testing.assert_allclose(full, articulation_bounds(mean, basis))
+    upper = view_bounds("upper", mean, basis, landmarks=landmarks)
+    assert upper[0][1] < -40 and upper[0][0] < -190      # the shoulders' top is in, the wide ones too
+    # FDP 2.1 finds the chin as well; without any chin point the head view frames the whole mesh.
+    np.testing.assert_allclose(view_bounds("head", mean, basis, fdp={"2.1": 0}), (lo, hi))
+    np.testing.assert_allclose(view_bounds("head", mean, basis), full)
+
+
+def test_the_head_region_grows_with_the_articulation():
+    from runtime.camera import view_bounds
+
+    mean, basis, landmarks = _bust()
+    basis = np.zeros((1, len(mean), 3))
+    basis[0, 0, 1] = -20.0  # the chin moves 20 mm down per SD
+    lo, _ = view_bounds("head", mean, basis, landmarks=landmarks)
+    assert lo[1] == pytest.approx(-40.0)  # +-2 SD
+
+
+def test_orbit_turns_the_front_into_the_three_quarter_and_pitch_looks_from_above():
+    from runtime.camera import orbit_direction
+
+    np.testing.assert_allclose(orbit_direction("front", (45, 0)), orbit_direction("three_quarter"), atol=1e-12)
+    np.testing.assert_allclose(orbit_direction("three_quarter", (45, 0)), orbit_direction("profile"), atol=1e-12)
+    up = orbit_direction("front", (0, 30))
+    np.testing.assert_allclose(up, [0, 0.5, np.sqrt(0.75)], atol=1e-12)
+    camera = preset_camera("front", BOUNDS, orbit=(0, 30))
+    assert camera.eye[1] > camera.target[1]  # above, looking down
+    with pytest.raises(ValueError, match="pitch"):
+        orbit_direction("front", (0, 85))
+
+
+@pytest.mark.parametrize("orbit", [(0, 0), (30, 20), (-60, -10)])
+def test_every_framed_point_projects_inside_the_fill_from_any_orbit(orbit):
+    size = (320, 240)
+    camera = preset_camera("front", BOUNDS, aspect=size[0] / size[1], orbit=orbit, fill=0.9)
+    pixels = camera.project(corners(BOUNDS), size)
+    assert pixels[:, 0].min() >= 0.05 * size[0] - 1e-6 and pixels[:, 0].max() <= 0.95 * size[0] + 1e-6
+    assert pixels[:, 1].min() >= 0.05 * size[1] - 1e-6 and pixels[:, 1].max() <= 0.95 * size[1] + 1e-6
+    # tight: some corner touches the fill's edge
+    spread = np.abs(pixels - np.array(size) / 2) / (np.array(size) / 2)
+    assert spread.max() == pytest.approx(0.9, abs=1e-6)
+
+
+def test_zoom_two_doubles_the_image_of_the_box_and_keeps_the_eye():
+    size = (256, 256)
+    plain = preset_camera("front", BOUNDS)
+    zoomed = preset_camera("front", BOUNDS, zoom=2.0)
+    assert zoomed.eye == plain.eye and zoomed.fov_y < plain.fov_y
+    centre = np.array(size) / 2
+    ratio = (zoomed.project(corners(BOUNDS), size) - centre) / (plain.project(corners(BOUNDS), size) - centre)
+    np.testing.assert_allclose(ratio, 2.0, rtol=1e-9)
+    with pytest.raises(ValueError, match="zoom"):
+        preset_camera("front", BOUNDS, zoom=20.0)
+
+
+def test_a_box_turned_by_head_poses_stays_inside_the_frame_fitted_to_those_poses():
+    from runtime.camera import posed_corners
+    from runtime.pose import pose_matrix
+
+    size = (256, 256)
+    centre = 0.5 * (BOUNDS[0] + BOUNDS[1])
+    poses = np.stack([pose_matrix(0, yaw, 0, 0, 0, 0, centre=centre) for yaw in (-40, 0, 40)]
+                     + [pose_matrix(25, 0, 0, 0, 30, 0, centre=centre)])
+    unposed = preset_camera("front", BOUNDS)
+    posed = preset_camera("front", BOUNDS, poses=poses)
+    points = posed_corners(BOUNDS, poses)
+    assert points.shape == (32, 3)
+    inside = posed.project(points, size)
+    assert inside.min() >= 0.05 * 256 - 1e-6 and inside.max() <= 0.95 * 256 + 1e-6
+    outside = unposed.project(points, size)
+    assert outside.min() < 0.05 * 256 or outside.max() > 0.95 * 256  # the unposed fit would cut the head
