@@ -32,7 +32,8 @@ CREDITS = {
     "scan": "Infinite, 3D Head Scan by Lee Perry-Smith (Infinite-Realities), based on a work at "
             "www.triplegangers.com; licensed under Creative Commons Attribution 3.0 Unported (CC BY 3.0, "
             "https://creativecommons.org/licenses/by/3.0/); from the three.js examples "
-            "(examples/models/gltf/LeePerrySmith); the mesh deformed by the builder, its colour map resampled to the package's texture size",
+            "(examples/models/gltf/LeePerrySmith); the mesh deformed by the builder, its colour map "
+            "resampled to the package's texture size",
     "performance": "the Face Cap performance (Face Cap by Bannaflak) from the three.js examples "
                    "(examples/models/gltf/facecap.glb, MIT-licensed repository), as fleshpoint motion capture",
     "built_by": "examples/build_example.py (talkinghead's builder, default settings)",

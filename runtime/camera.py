@@ -308,13 +308,15 @@ def orbit_direction(name, orbit=(0.0, 0.0)):
         raise ValueError(f"camera preset must be one of {PRESETS}, got {name!r}")
     yaw, pitch = (float(a) for a in orbit)
     if not (math.isfinite(yaw) and math.isfinite(pitch) and abs(pitch) <= MAX_ORBIT_PITCH):
-        raise ValueError(f"orbit must be finite (yaw, pitch) degrees with |pitch| <= {MAX_ORBIT_PITCH:g}, got {orbit!r}")
+        raise ValueError(f"orbit must be finite (yaw, pitch) degrees with |pitch| <= {MAX_ORBIT_PITCH:g}, "
+                         f"got {orbit!r}")
     back = np.asarray(_PRESET_DIRECTIONS[name], dtype=np.float64)
     if yaw == 0.0 and pitch == 0.0:
         return back
     azimuth = math.atan2(back[0], back[2]) + math.radians(yaw)
     elevation = math.radians(pitch)
-    return np.array([math.sin(azimuth) * math.cos(elevation), math.sin(elevation), math.cos(azimuth) * math.cos(elevation)])
+    level = math.cos(elevation)
+    return np.array([math.sin(azimuth) * level, math.sin(elevation), math.cos(azimuth) * level])
 
 
 def frame_points(points, back, *, aspect=1.0, fov_y=30.0, fill=0.9, zoom=1.0):

@@ -29,7 +29,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from runtime.camera import PRESETS, VIEWS, Camera, articulation_bounds, orbit_direction, preset_camera, view_bounds
+from runtime.camera import (
+    PRESETS, VIEWS, ZOOM_RANGE, Camera, articulation_bounds, orbit_direction, preset_camera, view_bounds,
+)
 from runtime.pose import bounds_centre, check_pose
 from runtime.gl.articulation import ArticulationPass
 from runtime.gl.blending import (
@@ -187,12 +189,13 @@ class Renderer:
         try:
             orbit = tuple(float(a) for a in orbit)
             if len(orbit) != 2:
-                raise ValueError
+                raise ValueError(f"orbit must be (yaw, pitch) degrees, got {orbit!r}")
             orbit_direction(camera, orbit)
             zoom = float(zoom)
-            preset_camera(camera, self.bounds, zoom=zoom)  # checks the zoom's range
         except (TypeError, ValueError) as error:
-            raise RendererError(f"orbit must be (yaw, pitch) degrees, |pitch| <= 80, and zoom in [0.1, 10]: {error}") from None
+            raise RendererError(str(error)) from None
+        if not ZOOM_RANGE[0] <= zoom <= ZOOM_RANGE[1]:
+            raise RendererError(f"zoom must be in [{ZOOM_RANGE[0]:g}, {ZOOM_RANGE[1]:g}], got {zoom!r}")
         region = self.bounds if view == "full" else view_bounds(
             view, package.mean, package.basis, landmarks=package.landmarks, fdp=package.fdp)
         return {"name": camera, "view": view, "region": region, "zoom": zoom, "orbit": orbit}
