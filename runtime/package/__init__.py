@@ -38,7 +38,7 @@ Rooms: :mod:`.records` (the dataclasses and constants), :mod:`.writing`, :mod:`.
 :mod:`.calibration` (the calibration's).
 """
 
-from runtime.package.reading import load_package, read_manifest
+from runtime.package.reading import EXAMPLE, load_package, package_file, read_manifest
 from runtime.package.records import (
     FORMAT_NAME,
     FORMAT_VERSION,
@@ -58,7 +58,7 @@ from runtime.package.records import (
 )
 from runtime.package.writing import manifest_of, save_package
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "MANIFEST", "PARAMETER_DESCRIPTIONS", "PARAMETER_NAMES",
+__all__ = ["EXAMPLE", "FORMAT_NAME", "FORMAT_VERSION", "MANIFEST", "PARAMETER_DESCRIPTIONS", "PARAMETER_NAMES",
            "Calibration", "ConformationPackage", "LinearMotion", "MarkerModel", "Organ", "PackageFormatError", "Parameter",
            "RigidMotion", "RigidStep", "Textures", "load_package",
-           "manifest_of", "read_manifest", "save_package"]
+           "manifest_of", "package_file", "read_manifest", "save_package"]
