@@ -10,10 +10,13 @@ The placement is a similarity (no shear) fixed by the face's landmarks at the oc
 - crown height: each arch's crowns are made shorter (``VERTICAL_RANGE``) where the mouth's
   inside (:func:`mouth_interior`, measured before a face's own mouth inside is removed) leaves
   less room above or below the stomion than they reach;
-- depth: the arches are moved along z until the smallest clearance of the teeth behind the lips
-  over the sweep of alpha (:mod:`conformation.organs.clearance`) is ``margin``. The clearance is
-  linear in a shift along z for the fixed upper teeth, nearly so for the lower ones (they turn
-  with the jaw), so two or three rounds settle it.
+- depth: the upper central incisors' labial face where a person's is behind the upper lip
+  (:func:`incisor_depth`: behind the inner lip's midpoint FDP 2.2, kept near what labrale
+  superius and subnasale give, each by a mean adult soft-tissue thickness); then the arches are moved along z until the smallest clearance of the teeth behind
+  the lips over the sweep of alpha (:mod:`conformation.organs.clearance`) is ``margin``, but never
+  more than a few mm behind that depth (``conformation.organs.build.MAX_PUSH_MM``). The
+  clearance is linear in a shift along z for the fixed upper teeth, nearly so for the lower ones
+  (they turn with the jaw), so two or three rounds settle it.
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ import numpy as np
 
 from runtime.errors import InputError
 
-__all__ = ["GENERIC_MOUTH_WIDTH", "TILT_DEG", "Mouth", "OrganFitError", "Placement", "mouth_interior", "mouth_of"]
+__all__ = ["GENERIC_MOUTH_WIDTH", "INCISOR_BEHIND_MM", "TILT_DEG", "Mouth", "OrganFitError", "Placement", "incisor_depth",
+           "labial_z", "mouth_interior", "mouth_of"]
 
 #: The mouth width the generic dentition is made for (mm, cheilion to cheilion).
 GENERIC_MOUTH_WIDTH = 50.0
@@ -34,6 +38,14 @@ SCALE_RANGE = (0.8, 1.25)
 #: Bounds of the crowns' height factor: the crowns are made shorter (never taller) where the
 #: mouth's inside is lower than they are (the phantom's small cavity).
 VERTICAL_RANGE = (0.6, 1.0)
+#: How far the upper central incisors' labial face lies behind each landmark along the face's
+#: forward axis (mm; adult means: the inner lip's front rests on the crown a few mm in front of
+#: it; the upper lip is 12-14 mm thick at its vermilion, 13-15 mm at subnasale over the crown).
+INCISOR_BEHIND_MM = {"fdp:2.2": 6.5, "labrale_superius": 13.0, "subnasale": 14.0}
+#: How far the FDP 2.2 estimate may fall outside the range of the other two (mm).
+INCISOR_AGREE_MM = 3.0
+#: Half-width of the midline band the labial face is measured in (mm), as the teeth check does.
+MIDLINE_MM = 4.0
 
 
 class OrganFitError(InputError):
@@ -163,3 +175,49 @@ def mouth_interior(vertices, faces, mouth, *, above=3.0):
     up, down = (ray_distance(vertices, faces, point, [0.0, s, 0.0]) for s in (1.0, -1.0))
     return {"inner_z": inner_z, "up_mm": float(up) if np.isfinite(up) else None,
             "down_mm": float(down) if np.isfinite(down) else None}
+
+
+def incisor_depth(vertices, landmarks, fdp):
+    """Where the upper central incisors' labial face goes along z (module docstring).
+
+    The inner lip's midpoint FDP 2.2 rests on the crown a few mm in front of it: its estimate
+    decides, kept within ``INCISOR_AGREE_MM`` of the range the lip's outer landmarks give (a
+    mis-picked point cannot carry the teeth away); without it, the median of those. (The lip's
+    inner surface above the stomion, :func:`mouth_interior`, is no guide: a scanned head's is its
+    closed mouth's, not the built speaker's at occlusion.)
+
+    Parameters
+    ----------
+    vertices : (V, 3) float array, the face at occlusion, mm
+    landmarks, fdp : dict, name -> vertex index
+
+    Returns
+    -------
+    dict with ``labial_z_mm`` and ``estimates_mm`` (landmark -> its estimate), or None when the
+    face has none of the landmarks
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    found = {}
+    for key, behind in INCISOR_BEHIND_MM.items():
+        kind, _, name = key.rpartition(":")
+        table = fdp if kind == "fdp" else landmarks
+        if name in table:
+            found[key] = float(v[table[name], 2] - behind)
+    if not found:
+        return None
+    outer = [z for key, z in found.items() if not key.startswith("fdp:")]
+    if "fdp:2.2" in found:
+        z = found["fdp:2.2"]
+        if outer:
+            z = float(np.clip(z, min(outer) - INCISOR_AGREE_MM, max(outer) + INCISOR_AGREE_MM))
+    else:
+        z = float(np.median(outer))
+    return {"labial_z_mm": z, "estimates_mm": found}
+
+
+def labial_z(teeth, placement):
+    """z of the most anterior point of the upper crowns within ``MIDLINE_MM`` of the midline (mm),
+    the arch placed by ``placement`` (teeth: a Mesh in the dentition frame)."""
+    v = teeth.transformed(placement.matrix("upper")).vertices
+    near = v[np.abs(v[:, 0] - placement.origin[0]) < MIDLINE_MM]
+    return float(near[:, 2].max())
