@@ -14,6 +14,8 @@ channels, and each name is one of three kinds for a given speaker:
 
 The head-pose channels of :data:`HEAD_CHANNELS` (degrees and millimetres) belong to every
 speaker: they move the head rigidly, not the face (see :mod:`runtime.pose`, which defines them).
+The eye channels of :data:`EYE_CHANNELS` belong to the speakers whose organs follow them (eyeballs
+and lids); on a speaker without eyes they are absent, as ``larynx`` is where it lacks one.
 
 Only the standard library and numpy are used here (the runtime's layering rule).
 """
@@ -25,9 +27,10 @@ import math
 import numpy as np
 
 from .errors import InputError
-from .pose import HEAD_CHANNELS, HEAD_RANGES, HEAD_UNITS, clamp_head_pose  # noqa: F401  (re-exported)
+from .pose import EYE_CHANNELS, HEAD_CHANNELS, HEAD_RANGES, HEAD_UNITS, clamp_head_pose  # noqa: F401  (re-exported)
 
 __all__ = [
+    "EYE_CHANNELS",
     "HEAD_CHANNELS",
     "HEAD_RANGES",
     "HEAD_UNITS",
@@ -71,10 +74,11 @@ def known_names(parameters=()):
     Returns
     -------
     tuple of str
-        ``parameters``, then the standard names they lack, then :data:`HEAD_CHANNELS`.
+        ``parameters``, then the standard names they lack, then :data:`HEAD_CHANNELS` and
+        :data:`EYE_CHANNELS`.
     """
     names = list(dict.fromkeys(parameters))
-    names += [n for n in PARAMETER_NAMES + HEAD_CHANNELS if n not in names]
+    names += [n for n in PARAMETER_NAMES + HEAD_CHANNELS + EYE_CHANNELS if n not in names]
     return tuple(names)
 
 
@@ -89,7 +93,7 @@ def ignored_note(ignored, speaker=None):
     return f"{names}: {what} of {_speaker(speaker)}; ignored"
 
 
-def sort_names(names, parameters, *, speaker=None, strict=False, head=True, where=""):
+def sort_names(names, parameters, *, speaker=None, strict=False, head=True, eyes=(), where=""):
     """Sort channel names into those a speaker uses and those it lacks.
 
     Parameters
@@ -104,6 +108,9 @@ def sort_names(names, parameters, *, speaker=None, strict=False, head=True, wher
         Refuse a name absent on this speaker instead of returning it among the ignored.
     head : bool
         Whether the caller plays head-pose channels; if not, they count as absent.
+    eyes : sequence of str
+        The eye channels the speaker follows (:func:`runtime.pose.eye_channels`); the other eye
+        channels count as absent.
     where : str
         Prefix for error messages (a file and column, a command-line option).
 
@@ -124,7 +131,7 @@ def sort_names(names, parameters, *, speaker=None, strict=False, head=True, wher
     used, ignored = [], []
     prefix = f"{where}: " if where else ""
     for name in names:
-        if name in parameters or (head and name in HEAD_CHANNELS):
+        if name in parameters or (head and name in HEAD_CHANNELS) or name in eyes:
             used.append(name)
         elif name in known:
             if strict:

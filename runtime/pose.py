@@ -7,6 +7,13 @@ down, turned toward the subject's left, tilted toward the subject's right, as MP
 48-50) and ``head_x``, ``head_y``, ``head_z`` in millimetres (the package's axes). They move the
 whole head rigidly about :func:`head_pose_centre`, by :func:`pose_matrix`.
 
+Beside them, the eye channels of :data:`EYE_CHANNELS`: ``blink`` (0 open .. 1 closed, both
+upper lids), ``gaze_yaw`` and ``gaze_pitch`` (degrees, both eyeballs; positive yaw: the eyes turn
+toward the subject's left, as ``head_yaw``; positive pitch: they look down, as ``head_pitch``).
+They move a speaker's eye organs (rigid organs whose motion steps name these channels, see
+:func:`runtime.geometry.organs.rigid_transform`); :func:`eye_channels` says which a package
+follows, and a speaker without eyes ignores them with one note, as for a parameter it lacks.
+
 Every reader (tracks, ``.fap`` streams, the live stream), the player, the renderer, the CLI and
 glTF export go through this module, so a head-pose value means the same motion everywhere.
 
@@ -24,20 +31,27 @@ from runtime.errors import InputError
 from runtime.tracks.timeline import Track, clamp_values
 
 __all__ = [
+    "EYE_CHANNELS",
+    "EYE_RANGES",
+    "EYE_UNITS",
     "HEAD_CHANNELS",
     "HEAD_RANGES",
     "HEAD_UNITS",
     "PoseError",
     "apply_pose",
     "bounds_centre",
+    "check_eyes",
     "check_pose",
     "clamp_head_pose",
+    "eye_channels",
+    "eye_values",
     "head_pose_centre",
     "head_pose_channels",
     "head_pose_matrices",
     "pose_matrix",
     "pose_quaternions",
     "split_head_pose",
+    "split_eye_values",
     "split_head_values",
 ]
 
@@ -49,6 +63,14 @@ HEAD_UNITS = {"head_pitch": "deg", "head_yaw": "deg", "head_roll": "deg", "head_
 #: metre has left the picture (degrees, millimetres).
 HEAD_RANGES = {"head_pitch": (-180.0, 180.0), "head_yaw": (-180.0, 180.0), "head_roll": (-180.0, 180.0),
                "head_x": (-1000.0, 1000.0), "head_y": (-1000.0, 1000.0), "head_z": (-1000.0, 1000.0)}
+
+#: Optional eye channels of a track (module docstring): the lids' closure (0 open .. 1 closed)
+#: and the eyeballs' turn in degrees.
+EYE_CHANNELS = ("blink", "gaze_yaw", "gaze_pitch")
+EYE_UNITS = {"blink": "", "gaze_yaw": "deg", "gaze_pitch": "deg"}
+#: Bounds of the eye channels: a lid is open or closed; eyes turn at most about 50 degrees in
+#: their orbits (the oculomotor range), so a value beyond is clamped there.
+EYE_RANGES = {"blink": (0.0, 1.0), "gaze_yaw": (-50.0, 50.0), "gaze_pitch": (-50.0, 50.0)}
 
 _HEAD_LO = np.array([HEAD_RANGES[name][0] for name in HEAD_CHANNELS])
 _HEAD_HI = np.array([HEAD_RANGES[name][1] for name in HEAD_CHANNELS])
@@ -67,6 +89,29 @@ def clamp_head_pose(pose):
     outside : (6,) bool array, which values were out of range
     """
     return clamp_values(pose, _HEAD_LO, _HEAD_HI)
+
+
+def eye_channels(package):
+    """The eye channels a package's organs follow, in :data:`EYE_CHANNELS` order.
+
+    Parameters
+    ----------
+    package : ConformationPackage (or anything with ``organs`` whose rigid motions have
+        ``steps`` naming a ``parameter``)
+
+    Returns
+    -------
+    tuple of str, empty for a speaker without eyes
+    """
+    named = {getattr(step, "parameter", None) for organ in getattr(package, "organs", ()) or ()
+             for step in getattr(organ.motion, "steps", ()) or ()}
+    return tuple(name for name in EYE_CHANNELS if name in named)
+
+
+def eye_values(track):
+    """A track's eye channels, ``{name: (N,) float64}`` for those present (empty when none)."""
+    return {name: np.asarray(track.column(name), dtype=np.float64) for name in EYE_CHANNELS
+            if name in track.parameters}
 
 
 def split_head_values(values):
@@ -90,6 +135,14 @@ def split_head_values(values):
     return {k: v for k, v in values.items() if k not in HEAD_CHANNELS}, head
 
 
+def split_eye_values(values):
+    """Separate the eye channels of one sample: ``(the rest, {eye channel: value})``."""
+    eyes = {k: v for k, v in values.items() if k in EYE_CHANNELS}
+    if not eyes:
+        return values, eyes
+    return {k: v for k, v in values.items() if k not in EYE_CHANNELS}, eyes
+
+
 def split_head_pose(track):
     """Separate the head-pose channels from the articulation parameters.
 
@@ -100,14 +153,15 @@ def split_head_pose(track):
     Returns
     -------
     articulation : Track
-        The columns that are not head-pose channels, in their order.
+        The columns that are neither head-pose nor eye channels, in their order (the eye
+        channels come out by :func:`eye_values`).
     pose : (N, 6) float64 array or None
         ``head_pitch, head_yaw, head_roll`` (degrees) and ``head_x, head_y, head_z`` (mm) per
         sample, 0 for the channels the track lacks; None when it has none of them.
     """
-    keep = [k for k, name in enumerate(track.parameters) if name not in HEAD_CHANNELS]
+    keep = [k for k, name in enumerate(track.parameters) if name not in HEAD_CHANNELS + EYE_CHANNELS]
     articulation = Track(track.times, track.values[:, keep], tuple(track.parameters[k] for k in keep))
-    if len(keep) == len(track.parameters):
+    if not any(name in HEAD_CHANNELS for name in track.parameters):
         return articulation, None
     pose = np.zeros((track.n_samples, len(HEAD_CHANNELS)))
     for j, name in enumerate(HEAD_CHANNELS):
@@ -311,3 +365,35 @@ def check_pose(pose, *, name="head_pose", tolerance=1e-5):
         raise PoseError(f"{name} must be rigid (rotation with det +1, last row 0 0 0 1): found rotation "
                         f"error {error:.2g}, det {np.linalg.det(rot):.3g}, last row {matrix[3].tolist()}")
     return matrix
+
+
+def check_eyes(eyes, *, name="eyes"):
+    """Checked eye-channel values: ``{name: float}`` of :data:`EYE_CHANNELS`, finite, or None.
+
+    Parameters
+    ----------
+    eyes : mapping of str to float, or None
+    name : str
+        For the error message.
+
+    Returns
+    -------
+    dict or None
+        An empty or absent mapping is None (the eyes at rest).
+
+    Raises
+    ------
+    PoseError
+        A name that is not an eye channel, or a value that is not a finite number.
+    """
+    if not eyes:
+        return None
+    out = {}
+    for key, value in dict(eyes).items():
+        if key not in EYE_CHANNELS:
+            raise PoseError(f"{name}: unknown eye channel {key!r}: expected one of {', '.join(EYE_CHANNELS)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(value):
+            raise PoseError(f"{name}: {key}: expected a finite number, found {value!r}")
+        out[key] = float(value)
+    return out

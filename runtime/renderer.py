@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from runtime.camera import Camera, articulation_bounds, preset_camera
-from runtime.pose import bounds_centre, check_pose
+from runtime.pose import bounds_centre, check_eyes, check_pose
 from runtime.gl.articulation import ArticulationPass
 from runtime.gl.blending import (
     TEXTURE_BLENDING,
@@ -238,9 +238,9 @@ class Renderer:
             raise RendererError(f"alpha contains NaN or inf: {vector}")
         return vector
 
-    def _frame(self, alpha, head_pose):
+    def _frame(self, alpha, head_pose, eyes=None):
         self._check_alive()
-        return Frame(alpha=self.alpha_vector(alpha), head_pose=check_pose(head_pose))
+        return Frame(alpha=self.alpha_vector(alpha), head_pose=check_pose(head_pose), eyes=check_eyes(eyes))
 
     def _view(self, size):
         key = (self.camera, size)
@@ -262,7 +262,7 @@ class Renderer:
         for drawable in self._drawables:
             drawable.draw(frame, view)
 
-    def draw(self, alpha, *, framebuffer=None, clear=True, head_pose=None):
+    def draw(self, alpha, *, framebuffer=None, clear=True, head_pose=None, eyes=None):
         """Draw the head at alpha into a framebuffer, without read-back.
 
         Parameters
@@ -275,6 +275,10 @@ class Renderer:
             Clear colour (to ``background``) and depth first.
         head_pose : (4, 4) float array, optional
             Rigid model matrix of the head, mm (see :func:`runtime.pose.pose_matrix`).
+        eyes : dict, optional
+            Eye channels (:data:`runtime.pose.EYE_CHANNELS`) ``{name: value}``: ``blink`` 0..1,
+            ``gaze_yaw`` / ``gaze_pitch`` in degrees; absent ones are 0. They move the organs
+            that follow them (a speaker without eyes draws the same picture).
 
         Notes
         -----
@@ -283,12 +287,12 @@ class Renderer:
         2; the framebuffer bound before the call is bound again after it (so the host's binding
         is left as it was). A host context must be current on the calling thread.
         """
-        frame = self._frame(alpha, head_pose)
+        frame = self._frame(alpha, head_pose, eyes)
         target = framebuffer or self._host_framebuffer or self._target.framebuffer
         with self._scope.bound_restored(self._target.null_framebuffer):
             self._draw_into(target, frame, clear)
 
-    def render(self, alpha, *, out=None, head_pose=None):
+    def render(self, alpha, *, out=None, head_pose=None, eyes=None):
         """Render the head at alpha and read the image back.
 
         Parameters
@@ -299,6 +303,8 @@ class Renderer:
             C-contiguous destination (no allocation per frame).
         head_pose : (4, 4) float array, optional
             Rigid model matrix of the head, mm; the camera stays where it is.
+        eyes : dict, optional
+            Eye channels, as for :meth:`draw`.
 
         Returns
         -------
@@ -308,12 +314,12 @@ class Renderer:
         """
         self._check_alive()
         out = self._target.check_out(out)
-        frame = self._frame(alpha, head_pose)
+        frame = self._frame(alpha, head_pose, eyes)
         with self._scope.bound_restored(self._target.null_framebuffer):
             self._draw_into(self._target.framebuffer, frame, clear=True)
             return self._target.read_colour(out)
 
-    def render_depth(self, alpha, *, head_pose=None):
+    def render_depth(self, alpha, *, head_pose=None, eyes=None):
         """Linear depth of the head at alpha, for comparison with an independent renderer.
 
         Drawn into the renderer's own (multisampled) framebuffer and resolved one sample per
@@ -325,7 +331,7 @@ class Renderer:
             Distance along the camera's viewing axis in mm; ``inf`` where no surface is.
             Row 0 is the top.
         """
-        frame = self._frame(alpha, head_pose)
+        frame = self._frame(alpha, head_pose, eyes)
         with self._scope.bound_restored(self._target.null_framebuffer):
             self._draw_into(self._target.framebuffer, frame, clear=True)
             return self._target.read_depth(self.camera.near, self.camera.far)

@@ -262,7 +262,8 @@ def fit_linear_model(phantom: Phantom, *, n_samples: int = 200, seed: int | None
                      rms_mm=float(np.sqrt(np.mean(err ** 2))), max_mm=float(err.max()), alpha=alpha)
 
 
-def phantom_package(seed: int = 0, *, texture_size: int = 512, n_samples: int = 200, organs: bool = True):
+def phantom_package(seed: int = 0, *, texture_size: int = 512, n_samples: int = 200, organs: bool = True,
+                    eyes: bool = True):
     """A conformation package for the phantom of ``seed``, with M and A fitted to its motion.
 
     Parameters
@@ -275,6 +276,9 @@ def phantom_package(seed: int = 0, *, texture_size: int = 512, n_samples: int = 
         Teeth, gums, tongue and mouth cavity fitted into its mouth, the lower ones on its true
         jaw axis (:mod:`conformation.phantom.organs`), in place of its carved mouth inside (whose
         faces the package then leaves out); provenance ``organs`` says how.
+    eyes : bool
+        Eyeballs turned by gaze and lids closed by blink (:mod:`conformation.phantom.eyes`),
+        rigid organs over the painted eyes.
 
     Returns
     -------
@@ -322,4 +326,9 @@ def phantom_package(seed: int = 0, *, texture_size: int = 512, n_samples: int = 
         package.faces = np.ascontiguousarray(package.faces[~built.mouth_inside])
         package.organs = built.organs
         provenance["organs"] = built.report
+    if eyes:
+        from conformation.phantom.eyes import EYE_RADIUS, eye_organs
+
+        package.organs = list(package.organs) + eye_organs(package, phantom.anatomy)
+        provenance["eyes"] = {"eyeball_radius_mm": EYE_RADIUS, "channels": ["blink", "gaze_yaw", "gaze_pitch"]}
     return package

@@ -12,7 +12,8 @@ the mouth cavity faces its inside, and culling is what leaves only its far wall 
 :class:`OrganSet` draws a package's organs as one drawable, scissored to the image box of the
 mouth (its corners and lip midpoints at alpha, padded): inside a closed head the organs are seen
 only through the lips, and their fragments elsewhere, every one of them hidden behind the face,
-cost most of what the organs cost a frame on a software rasteriser. Organs that move together
+cost most of what the organs cost a frame on a software rasteriser. Organs that follow a channel
+(eyeballs and lids, :data:`runtime.pose.EYE_CHANNELS`) are outside the mouth and drawn unscissored. Organs that move together
 are drawn together (:func:`merged_by_motion`).
 """
 
@@ -103,7 +104,10 @@ class OrganDrawable:
         self._rigid = organ.motion if isinstance(organ.motion, RigidMotion) else None
         self._articulation = None
         self._texture = None
-        self._transform, self._alpha = np.eye(4), None
+        self._transform, self._alpha, self._eyes = np.eye(4), None, None
+        #: Whether the organ follows a channel (gaze, blink): then it is not inside the mouth.
+        self.follows_channel = self._rigid is not None and \
+            any(k is None for k in step_indices(self._rigid, self.parameter_names))
         textured = organ.texture is not None
         defines = {"N_TEXTURES": int(textured), "N_TEXTURES_ARRAY": 1, "BLEND_PER_FRAGMENT": 0, "SINGLE_LAYER": 0}
         try:
@@ -137,13 +141,13 @@ class OrganDrawable:
             self.release()
             raise
 
-    def transform(self, alpha):
-        """The organ's own (4, 4) model matrix at alpha (identity for a linear organ)."""
+    def transform(self, alpha, eyes=None):
+        """The organ's own (4, 4) model matrix at alpha and the eye channels (identity for a linear organ)."""
         if self._rigid is None:
             return np.eye(4)
-        if self._alpha is None or not np.array_equal(alpha, self._alpha):
-            self._transform = rigid_transform(self._rigid, alpha, self.parameter_names)
-            self._alpha = np.array(alpha, dtype=np.float64)
+        if self._alpha is None or not np.array_equal(alpha, self._alpha) or eyes != self._eyes:
+            self._transform = rigid_transform(self._rigid, alpha, self.parameter_names, eyes)
+            self._alpha, self._eyes = np.array(alpha, dtype=np.float64), None if eyes is None else dict(eyes)
         return self._transform
 
     def prepare(self, frame):
@@ -154,7 +158,7 @@ class OrganDrawable:
         import moderngl
 
         set_raster_state(self.ctx, True)
-        model = self.transform(frame.alpha)
+        model = self.transform(frame.alpha, getattr(frame, "eyes", None))
         if frame.head_pose is not None:
             model = np.asarray(frame.head_pose, dtype=np.float64) @ model
         _, model_view_bytes = view.model_view(None if self._rigid is None and frame.head_pose is None else model)
@@ -299,13 +303,17 @@ class OrganSet:
             organ.prepare(frame)
 
     def draw(self, frame, view):
+        for organ in self.organs:
+            if organ.follows_channel:
+                organ.draw(frame, view)
         box = self.scissor(frame, view)
         if box is not None and (box[2] == 0 or box[3] == 0):
             return
         self.ctx.scissor = box
         try:
             for organ in self.organs:
-                organ.draw(frame, view)
+                if not organ.follows_channel:
+                    organ.draw(frame, view)
         finally:
             self.ctx.scissor = None
 

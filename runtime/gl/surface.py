@@ -46,10 +46,14 @@ class Frame:
         Articulation parameters, SD units.
     head_pose : (4, 4) float64 array or None
         Rigid model matrix of the whole head, mm (None: identity).
+    eyes : dict or None
+        Eye channels ``{name: value}`` (:data:`runtime.pose.EYE_CHANNELS`) the organs that
+        follow them read (None: at rest).
     """
 
     alpha: np.ndarray
     head_pose: np.ndarray | None = None
+    eyes: dict | None = None
 
 
 @dataclass(frozen=True)

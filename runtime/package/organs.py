@@ -13,7 +13,10 @@ Each organ is one manifest entry naming its arrays (``organ_<name>_vertices`` an
                or {"type": "linear", "basis": "organ_tongue_basis"}   (P, V, 3) float32}
 
 Rigid steps name package parameters, at most once each and in the package's parameter order
-(the order their rotations compose in, see :func:`runtime.geometry.organs.rigid_transform`); axes are
+(the order their rotations compose in, see :func:`runtime.geometry.organs.rigid_transform`), then
+(format 1.3) the channels they follow, each at most once (:data:`runtime.pose.EYE_CHANNELS`:
+eyeballs turned by ``gaze_pitch`` and ``gaze_yaw`` in degrees, lids closed by ``blink``, whose
+``degrees_per_sd`` is then degrees per unit of the channel); axes are
 unit vectors. Validation is as strict as the face's: every field's type, every array's dtype and
 shape, finite values, face indices in range.
 """
@@ -26,6 +29,7 @@ import re
 import numpy as np
 
 from runtime.package.markers import finite_numbers
+from runtime.pose import EYE_CHANNELS
 from runtime.package.records import (
     LinearMotion,
     Organ,
@@ -150,7 +154,7 @@ def _validate_rigid(path, where, motion, parameter_names):
     if not isinstance(steps, list):
         raise PackageFormatError(path, f"{where}.steps", "a list", type(steps).__name__)
     order = {name: k for k, name in enumerate(parameter_names)}
-    last = -1
+    last, channels = -1, set()
     for k, step in enumerate(steps):
         at = f"{where}.steps[{k}]"
         if not isinstance(step, dict):
@@ -159,13 +163,21 @@ def _validate_rigid(path, where, motion, parameter_names):
         if unknown:
             raise PackageFormatError(path, at, f"fields {sorted(_STEP_KEYS)}", f"also {sorted(unknown)}")
         name = step.get("parameter")
-        if name not in order:
-            raise PackageFormatError(path, f"{at}.parameter", f"one of the parameters {list(parameter_names)}",
-                                     repr(name)[:80])
-        if order[name] <= last:
+        if isinstance(name, str) and name in EYE_CHANNELS and name not in order:
+            if name in channels:
+                raise PackageFormatError(path, f"{at}.parameter", "each channel once", f"{name!r} again")
+            channels.add(name)
+        elif name not in order:
+            raise PackageFormatError(path, f"{at}.parameter", f"one of the parameters {list(parameter_names)} "
+                                     f"or channels {list(EYE_CHANNELS)}", repr(name)[:80])
+        elif channels:
+            raise PackageFormatError(path, f"{at}.parameter", "parameters before channels",
+                                     f"{name!r} after {sorted(channels)}")
+        elif order[name] <= last:
             raise PackageFormatError(path, f"{at}.parameter", "each parameter once, in the package's parameter order",
                                      f"{name!r} after {parameter_names[last]!r}")
-        last = order[name]
+        if name in order:
+            last = order[name]
         axis = step.get("axis")
         if not finite_numbers(axis, 3) or abs(math.sqrt(sum(a * a for a in axis)) - 1.0) > _UNIT_TOLERANCE:
             raise PackageFormatError(path, f"{at}.axis", "a unit vector of 3 finite numbers", repr(axis)[:80])

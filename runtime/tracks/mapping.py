@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 
 from runtime.parameters import ParameterWarning, ignored_note, sort_names
-from runtime.pose import HEAD_CHANNELS, HEAD_RANGES
+from runtime.pose import EYE_CHANNELS, EYE_RANGES, HEAD_CHANNELS, HEAD_RANGES, eye_channels
 from runtime.tracks.timeline import Track, clamp
 
 __all__ = ["clamp_to_package", "map_to_package", "on_package"]
@@ -20,7 +20,7 @@ def map_to_package(track, package, *, strict=False, where=""):
     Parameters
     ----------
     track : Track
-        Any channels: articulation parameters, head-pose channels.
+        Any channels: articulation parameters, head-pose channels, eye channels.
     package : ConformationPackage
         Its ``parameter_names`` and ``speaker`` are used.
     strict : bool
@@ -34,7 +34,9 @@ def map_to_package(track, package, *, strict=False, where=""):
     -------
     Track
         Columns ``package.parameter_names`` (0 where the track lacks one), then the track's
-        head-pose channels in :data:`HEAD_CHANNELS` order.
+        head-pose channels in :data:`HEAD_CHANNELS` order, then its eye channels that the
+        package's organs follow in :data:`EYE_CHANNELS` order (on a speaker without eyes they
+        are left out with the same one-line warning).
 
     Raises
     ------
@@ -46,11 +48,12 @@ def map_to_package(track, package, *, strict=False, where=""):
     # nothing, so it is neither reported nor refused (read_track fills absent standard
     # parameters with such columns).
     moving = [n for n in track.parameters if n in names or np.any(track.column(n) != 0)]
-    used, ignored = sort_names(moving, names, speaker=package.speaker, strict=strict, where=str(where))
+    used, ignored = sort_names(moving, names, speaker=package.speaker, strict=strict, eyes=eye_channels(package),
+                               where=str(where))
     sort_names(track.parameters, names)  # a name no speaker has is an error even when it is 0
     if ignored:
         warnings.warn(ignored_note(ignored, package.speaker), ParameterWarning, stacklevel=2)
-    head = tuple(h for h in HEAD_CHANNELS if h in used)
+    head = tuple(h for h in HEAD_CHANNELS + EYE_CHANNELS if h in used)
     columns = names + head
     values = np.zeros((track.n_samples, len(columns)))
     for k, name in enumerate(columns):
@@ -65,7 +68,8 @@ def on_package(track, package):
     a caller given a mapped track (the CLI's readers map on reading) does not map it again."""
     names = tuple(package.parameter_names)
     head = track.parameters[len(names):]
-    return track.parameters[:len(names)] == names and head == tuple(h for h in HEAD_CHANNELS if h in head)
+    return track.parameters[:len(names)] == names and \
+        head == tuple(h for h in HEAD_CHANNELS + EYE_CHANNELS if h in head)
 
 
 def clamp_to_package(track, package, *, warn=True):
@@ -85,6 +89,7 @@ def clamp_to_package(track, package, *, warn=True):
     """
     ranges = {p.name: (p.min, p.max) for p in package.parameters}
     ranges.update(HEAD_RANGES)
+    ranges.update(EYE_RANGES)
     lo = [ranges[name][0] for name in track.parameters]
     hi = [ranges[name][1] for name in track.parameters]
     return clamp(track, lo, hi, warn=warn)
