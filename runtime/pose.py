@@ -43,7 +43,9 @@ __all__ = [
     "check_eyes",
     "check_pose",
     "clamp_head_pose",
+    "clamp_eyes",
     "eye_channels",
+    "eye_samples",
     "eye_values",
     "head_pose_centre",
     "head_pose_channels",
@@ -112,6 +114,36 @@ def eye_values(track):
     """A track's eye channels, ``{name: (N,) float64}`` for those present (empty when none)."""
     return {name: np.asarray(track.column(name), dtype=np.float64) for name in EYE_CHANNELS
             if name in track.parameters}
+
+
+def eye_samples(track):
+    """Per sample, the eye channels as the renderer takes them (``eyes=``): a list of N dicts,
+    or of N Nones when the track has no eye channel."""
+    columns = eye_values(track)
+    if not columns:
+        return [None] * track.n_samples
+    return [{name: float(column[i]) for name, column in columns.items()} for i in range(track.n_samples)]
+
+
+def clamp_eyes(eyes):
+    """Eye-channel values clamped to :data:`EYE_RANGES`.
+
+    Parameters
+    ----------
+    eyes : dict, ``{eye channel: value}``
+
+    Returns
+    -------
+    clamped : dict
+    moved : list of str, ``"name=value to clamped"`` for each value that moved
+    """
+    clamped, moved = {}, []
+    for name, value in eyes.items():
+        lo, hi = EYE_RANGES[name]
+        clamped[name] = min(max(float(value), lo), hi)
+        if clamped[name] != value:
+            moved.append(f"{name}={value:g} to {clamped[name]:g}")
+    return clamped, moved
 
 
 def split_head_values(values):

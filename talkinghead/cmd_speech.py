@@ -167,6 +167,11 @@ def _add_common(parser, *, outputs):
                         help="also write the track as ARKit weights, Live Link Face's CSV (a package calibrated\n"
                         "against an ARKit rig: talkinghead calibrate)")
     parser.add_argument("--fps", type=options.frame_rate, default=25.0, help="frames per second of the track/video")
+    parser.add_argument("--no-blinks", dest="blinks", action="store_false",
+                        help="no blinks or gaze shifts (by default the track blinks every 3-5 s, more at\n"
+                             "phrase ends, and the eyes make small shifts: channels blink, gaze_yaw, gaze_pitch)")
+    parser.add_argument("--blink-seed", type=int, default=0, metavar="N",
+                        help="seed of the blinks and gaze shifts (the same seed, the same blinks; default 0)")
     options.add_max_frames(parser)
     options.add_view_options(parser)
     options.add_quiet(parser)
@@ -208,7 +213,8 @@ def run_say(args):
     with bar:
         synthesis = synthesise(args.text, voice=args.voice, rate=args.rate, progress=update)
     package, track_package = _package(args.package, quiet=args.quiet)
-    track = phones_track(synthesis.phones, package, track_package, args.fps, max_frames=args.max_frames)
+    track = phones_track(synthesis.phones, package, track_package, args.fps, max_frames=args.max_frames,
+                         blinks=args.blinks, blink_seed=args.blink_seed)
     with tempfile.TemporaryDirectory(prefix="talkinghead-say-") as tmp, _outputs_together() as stage:
         wav = Path(tmp) / "speech.wav"
         write_wav(wav, synthesis.samples, synthesis.sample_rate)
@@ -280,7 +286,8 @@ def run_lipsync(args):
                           "less accurate than aligning a transcript")
             phones = aligner.recognise(audio, progress=update)
     package, track_package = _package(args.package, quiet=args.quiet)
-    track = phones_track(phones, package, track_package, args.fps, max_frames=args.max_frames)
+    track = phones_track(phones, package, track_package, args.fps, max_frames=args.max_frames,
+                         blinks=args.blinks, blink_seed=args.blink_seed)
     with _outputs_together() as stage:
         written = _write_outputs(args, phones, track, package, audio=args.speech, duration=audio.duration,
                                  where=str(args.speech), stage=stage)

@@ -94,10 +94,21 @@ def mouth_package(package, *, where, report=print):
         return package
 
 
-def phones_track(phones, package, track_package, fps, *, max_frames=None):
-    """The coarticulated track of timed phones in ``package``'s parameters (contacts from ``track_package``)."""
+def phones_track(phones, package, track_package, fps, *, max_frames=None, blinks=True, blink_seed=0):
+    """The coarticulated track of timed phones in ``package``'s parameters (contacts from ``track_package``).
+
+    With ``blinks`` (say, lipsync, demo and batch text jobs unless ``--no-blinks``) the track also
+    carries blinks and small gaze shifts (:func:`runtime.lipsync.blinks.with_eye_motion`, seeded by
+    ``blink_seed``, more blinks at the phones' pauses): the eye channels, on every speaker; one
+    without eyes leaves them out when it plays them, with one note.
+    """
     from runtime.lipsync.phonemes import phone_segments, segments_track
 
     segments = phone_segments(phones)
-    return segments_track(segments, fps=fps, package=track_package, names=package.parameter_names,
-                          max_frames=max_frames)
+    track = segments_track(segments, fps=fps, package=track_package, names=package.parameter_names,
+                           max_frames=max_frames)
+    if blinks:
+        from runtime.lipsync.blinks import with_eye_motion
+
+        track = with_eye_motion(track, phones, seed=blink_seed)
+    return track

@@ -130,7 +130,7 @@ def play_on(renderer, package, track, output, *, fps=25.0, audio=None, interpola
     -------
     PlayResult
     """
-    from runtime.pose import head_pose_centre, head_pose_matrices, split_head_pose
+    from runtime.pose import eye_samples, head_pose_centre, head_pose_matrices, split_head_pose
     from runtime.tracks.mapping import clamp_to_package, map_to_package, on_package
     from runtime.tracks.timeline import resample
 
@@ -143,14 +143,15 @@ def play_on(renderer, package, track, output, *, fps=25.0, audio=None, interpola
                                                    max_frames=max_frames), package)
     frames, pose = split_head_pose(resampled)
     poses = [None] * frames.n_samples if pose is None else head_pose_matrices(pose, head_pose_centre(package))
+    eyes = eye_samples(resampled)
     started = time.perf_counter()
     width, height = renderer.size
     total = frames.n_samples
     # One image buffer for the whole run: the renderer reads back into it every frame.
     image = np.empty((height, width, renderer.components), np.uint8)
     with _open_sink(output, fps=fps, size=renderer.size, audio=audio, total=total, quiet=quiet) as sink:
-        for done, (alpha, head_pose) in enumerate(zip(frames.values, poses), 1):
-            renderer.render(alpha, out=image, head_pose=head_pose)
+        for done, (alpha, head_pose, eye) in enumerate(zip(frames.values, poses, eyes), 1):
+            renderer.render(alpha, out=image, head_pose=head_pose, eyes=eye)
             sink.write(image)
             if progress is not None:
                 progress(done, total)
@@ -215,15 +216,16 @@ def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=F
             return stats
 
 
-def render_still(package, alpha, output, *, view=View(), head_pose=None):
+def render_still(package, alpha, output, *, view=View(), head_pose=None, eyes=None):
     """Render one pose to an image file (any format OpenImageIO writes); ``head_pose`` (4, 4)
-    turns the head (:func:`runtime.pose.pose_matrix`)."""
+    turns the head (:func:`runtime.pose.pose_matrix`), ``eyes`` ``{eye channel: value}`` moves
+    the eyes (:data:`runtime.pose.EYE_CHANNELS`)."""
     from render.images import write_image
 
     if Path(output).suffix.lower() not in IMAGE_SUFFIXES:
         raise PlaybackError(f"{output}: expected an image file ({', '.join(IMAGE_SUFFIXES)})")
     with view.renderer(package) as renderer:
-        write_image(output, renderer.render(alpha, head_pose=head_pose))
+        write_image(output, renderer.render(alpha, head_pose=head_pose, eyes=eyes))
 
 
 def describe(package, path=None):

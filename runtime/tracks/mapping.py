@@ -64,12 +64,15 @@ def map_to_package(track, package, *, strict=False, where=""):
 
 def on_package(track, package):
     """True when ``track`` is already on ``package``'s parameters, as :func:`map_to_package`
-    leaves it (its names in order, then head-pose channels in :data:`HEAD_CHANNELS` order), so
-    a caller given a mapped track (the CLI's readers map on reading) does not map it again."""
+    leaves it (its names in order, then head-pose channels in :data:`HEAD_CHANNELS` order, then
+    eye channels the package follows), so a caller given a mapped track (the CLI's readers map
+    on reading) does not map it again."""
     names = tuple(package.parameter_names)
     head = track.parameters[len(names):]
+    eyes = eye_channels(package)
     return track.parameters[:len(names)] == names and \
-        head == tuple(h for h in HEAD_CHANNELS + EYE_CHANNELS if h in head)
+        head == tuple(h for h in HEAD_CHANNELS + EYE_CHANNELS if h in head) and \
+        all(h in eyes for h in head if h in EYE_CHANNELS)
 
 
 def clamp_to_package(track, package, *, warn=True):
