@@ -193,11 +193,11 @@ def stream(package, lines, output, *, fps=25.0, view=View(), paced=True, quiet=F
     import sys
 
     from runtime.live.player import LineParser, RawSink, StreamPlayer
-    from runtime.pose import head_pose_centre
+    from runtime.pose import eye_channels, head_pose_centre
 
     parser = LineParser(package.parameter_names, [p.min for p in package.parameters],
                         [p.max for p in package.parameters], speaker=package.speaker, strict=strict,
-                        centre=head_pose_centre(package))
+                        centre=head_pose_centre(package), eyes=eye_channels(package))
     raw = str(output) == "-"
     with view.renderer(package, allow_transparent=not raw and not _is_video(output)) as renderer:
         player = StreamPlayer(renderer, parser, fps=fps, paced=paced, max_frames=max_frames)

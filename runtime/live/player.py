@@ -46,7 +46,7 @@ import numpy as np
 from runtime.errors import InputError, OutputError
 from runtime.limits import check_frame_count
 from runtime.parameters import ParameterWarning, alpha_vector, ignored_note, sort_names
-from runtime.pose import HEAD_CHANNELS, clamp_head_pose, pose_matrix, split_head_values
+from runtime.pose import HEAD_CHANNELS, clamp_eyes, clamp_head_pose, pose_matrix, split_eye_values, split_head_values
 from runtime.tracks.timeline import clamp_values
 
 #: Parsed samples the reader may be ahead of the renderer in as-fast-as-possible mode.
@@ -64,13 +64,15 @@ class StreamSourceError(InputError):
 @dataclass
 class Sample:
     """One parsed stream line: ``t`` in seconds (None when absent), alpha (P,), when it was read,
-    and its head pose ((4, 4), None when the line has no head-pose channel)."""
+    its head pose ((4, 4), None when the line has no head-pose channel) and its eye channels
+    (``{name: value}`` the speaker follows, None when none)."""
 
     line: int
     t: float | None
     alpha: np.ndarray
     received: float
     pose: np.ndarray | None = None
+    eyes: dict | None = None
 
 
 @dataclass
@@ -113,10 +115,15 @@ class LineParser:
     centre : (3,) float, optional
         The head pose's centre (:func:`runtime.pose.head_pose_centre`); without it head-pose
         channels count as absent on this speaker.
+    eyes : sequence of str
+        The eye channels the speaker follows (:func:`runtime.pose.eye_channels`); the others
+        count as absent (said once, as for a parameter it lacks).
     """
 
-    def __init__(self, parameter_names, lo, hi, *, speaker=None, strict=False, centre=None, clock=time.perf_counter):
+    def __init__(self, parameter_names, lo, hi, *, speaker=None, strict=False, centre=None, eyes=(),
+                 clock=time.perf_counter):
         self.names = tuple(parameter_names)
+        self.eyes = tuple(eyes)
         self.centre = None if centre is None else np.asarray(centre, dtype=np.float64)
         self.speaker = speaker
         self.strict = strict
@@ -156,6 +163,17 @@ class LineParser:
                 head, outside = clamp_head_pose(alpha_vector(head, HEAD_CHANNELS))  # as tracks: a turn, a metre
                 self.clamped += int(outside.sum())
                 pose = pose_matrix(*head, centre=self.centre)
+        eyes = None
+        if self.eyes:
+            values, eyes = split_eye_values(values)
+            ignored_eyes = [name for name in eyes if name not in self.eyes]
+            self._note(set(ignored_eyes))
+            for name, value in eyes.items():
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise ValueError(f"{name}: expected a finite number, found {value!r}")
+            eyes, moved = clamp_eyes({k: v for k, v in eyes.items() if k in self.eyes})
+            self.clamped += len(moved)
+            eyes = eyes or None
         ignored = set()
         alpha = alpha_vector(values, self.names, speaker=self.speaker, strict=self.strict, ignored=ignored)
         self._note(ignored)
@@ -163,7 +181,7 @@ class LineParser:
             raise ValueError(f"t: expected a finite time >= 0 in seconds, found {t!r}")
         alpha, outside = clamp_values(alpha, self.lo, self.hi)
         self.clamped += int(outside.sum())
-        return Sample(number, None if t is None else float(t), alpha, received, pose)
+        return Sample(number, None if t is None else float(t), alpha, received, pose, eyes)
 
     def _json(self, text):
         try:
@@ -184,7 +202,7 @@ class LineParser:
         if columns[0] != "t":
             raise ValueError(f"a CSV stream starts with a header 't,<parameters>', found {text[:60]!r}")
         _, ignored = sort_names(columns[1:], self.names, speaker=self.speaker, strict=self.strict,
-                                head=self.centre is not None, where="header")
+                                head=self.centre is not None, eyes=self.eyes, where="header")
         self._note(set(ignored))
         self.csv_columns = columns
 
@@ -316,10 +334,12 @@ class StreamPlayer:
 
     def _frame(self, sample, sink, shown):
         # A renderer need only take head_pose when the stream moves the head.
-        if sample.pose is None:
+        if sample.pose is None and sample.eyes is None:
             self.renderer.render(sample.alpha, out=self.image)
-        else:
+        elif sample.eyes is None:
             self.renderer.render(sample.alpha, out=self.image, head_pose=sample.pose)
+        else:
+            self.renderer.render(sample.alpha, out=self.image, head_pose=sample.pose, eyes=sample.eyes)
         sink.write(self.image)
         done = self.clock()
         for sample in shown:

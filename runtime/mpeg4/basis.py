@@ -51,6 +51,8 @@ frame's own FAPs) and ``init_face`` are read and not used.
 FAPs 48-50 (head pitch, yaw, roll; AU, positive head down, turned toward the subject's left,
 tilted toward the subject's right) become the track's ``head_pitch``, ``head_yaw``, ``head_roll``
 channels in degrees, and back. MPEG-4 has no head translation: ``head_x/y/z`` have no FAP.
+FAPs 19-26 (eyelids and eyeballs) become the eye channels ``blink``, ``gaze_yaw``,
+``gaze_pitch`` and back (:mod:`runtime.mpeg4.eyes`).
 
 Writing for the peers: :func:`track_to_faps` rounds to integers (Greta's reader parses integers)
 and clamps the unidirectional FAPs of :data:`runtime.mpeg4.fap_files.UNIDIRECTIONAL_FAPS` at 0, with a
@@ -68,7 +70,8 @@ import numpy as np
 from runtime.errors import InputError
 from runtime.mpeg4.fap_files import (FAP_COUNT, FAP_GEOMETRY, FAP_NAMES, UNIDIRECTIONAL_FAPS, FapFormatError, FapStream,
                         read_fap, write_fap)
-from runtime.pose import HEAD_CHANNELS
+from runtime.mpeg4.eyes import eye_channels_of, eye_fap_columns
+from runtime.pose import EYE_CHANNELS, HEAD_CHANNELS
 from runtime.lipsync.phonemes import MPEG4_VISEMES, viseme_table
 from runtime.tracks.timeline import Track, resample
 
@@ -446,7 +449,8 @@ def faps_to_track(stream, package, *, regularization=DEFAULT_REGULARIZATION):
     -------
     Track
         One sample per frame at ``frame / fps`` seconds, the package's parameter names, then
-        the head channels of FAPs 48-50 when the stream sets them. FAP 1 and 2 (viseme,
+        the head channels of FAPs 48-50 and the eye channels of FAPs 19-26 when the stream
+        sets them. FAP 1 and 2 (viseme,
         expression) are the prior of each frame's fit (module docstring).
     """
     basis = fap_basis(package)
@@ -455,13 +459,14 @@ def faps_to_track(stream, package, *, regularization=DEFAULT_REGULARIZATION):
         prior = viseme_alpha(stream, package) + expression_alpha(stream, basis)
     alpha = faps_to_alpha(stream.values, stream.mask, basis, regularization=regularization, prior=prior)
     head = head_channels(stream) or {}
+    head.update(eye_channels_of(stream))
     columns = basis.parameters + tuple(head)
     values = np.concatenate([alpha] + [v[:, None] for v in head.values()], axis=1)
     return Track(stream.times, values, columns)
 
 
 def track_to_faps(track, package, *, fps=25.0, decimals=0, name="talkinghead", max_frames=None):
-    """A FAP stream (FAPs 3-18, 51-60 the package expresses, and 48-50 for head rotation).
+    """A FAP stream (FAPs 3-18, 51-60 the package expresses, 48-50 for head rotation, 19-26 for the eyes).
 
     Parameters
     ----------
@@ -489,7 +494,8 @@ def track_to_faps(track, package, *, fps=25.0, decimals=0, name="talkinghead", m
     if moved:
         warnings.warn(f"{', '.join(moved)}: MPEG-4 FAPs have no head translation; left out", FapClampWarning,
                       stacklevel=2)
-    columns = basis.parameters + tuple(HEAD_FAPS[n] for n in rotations)
+    eyes = tuple(e for e in EYE_CHANNELS if e in track.parameters)
+    columns = basis.parameters + tuple(HEAD_FAPS[n] for n in rotations) + eyes
     sampled = resample(track.with_parameters(columns + tuple(moved)), fps, max_frames=max_frames)
     alpha = sampled.values[:, :len(basis.parameters)]
     n = sampled.n_samples
@@ -500,6 +506,9 @@ def track_to_faps(track, package, *, fps=25.0, decimals=0, name="talkinghead", m
     mask[:, cols] = True
     for number in rotations:
         values[:, number - 1] = sampled.column(HEAD_FAPS[number]) / _DEGREES_PER_AU
+        mask[:, number - 1] = True
+    for number, column in eye_fap_columns(sampled).items():
+        values[:, number - 1] = column
         mask[:, number - 1] = True
     if decimals is not None:
         values = np.round(values, decimals) + 0.0  # + 0.0 turns -0.0 into 0.0
