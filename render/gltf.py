@@ -17,7 +17,8 @@ What the file holds (Khronos glTF 2.0 specification, sections 3.6-3.11):
   ``R = Rz(roll) Ry(yaw) Rx(pitch)``, so a vertex p lands at ``R (p - c) + c + t`` as in the
   renderer (angles as :mod:`runtime.tracks` defines them).
 - the speech organs, one node each under the mesh's node (:mod:`render.gltf_organs`): the
-  lower teeth's node turned and moved by the jaw parameters in the animation.
+  lower teeth's node turned and moved by the jaw parameters in the animation, the eyeballs' and
+  lids' nodes turned by the track's eye channels (gaze, blink) about the eyeballs' centres.
 
 The GLB container: a 12-byte header (magic ``glTF``, version 2, total length), a JSON chunk
 padded with spaces and a BIN chunk padded with zeros, each to 4 bytes; every buffer view starts
@@ -36,7 +37,7 @@ import numpy as np
 from runtime.atomic import atomic_path
 from runtime.errors import InputError
 from runtime.geometry.model import blend_textures, texture_weights, vertex_normals
-from runtime.pose import head_pose_centre, pose_quaternions, split_head_pose
+from runtime.pose import eye_samples, head_pose_centre, pose_quaternions, split_head_pose
 from runtime.tracks.mapping import map_to_package, on_package
 
 __all__ = ["GENERATOR", "GltfError", "glb_bytes", "pose_quaternions", "read_glb", "write_glb"]
@@ -180,7 +181,9 @@ def glb_bytes(package, *, track=None, name=None):
 
     organ_nodes = add_organ_nodes(b, doc, package, png=_png_bytes)
     if track is not None:
-        track, pose = split_head_pose(track if on_package(track, package) else map_to_package(track, package))
+        track = track if on_package(track, package) else map_to_package(track, package)
+        eyes = eye_samples(track)
+        track, pose = split_head_pose(track)
         times = b.accessor(track.times.astype(np.float32), "SCALAR", bounds=True)
         weights = b.accessor(track.values.reshape(-1).astype(np.float32), "SCALAR")
         samplers = [{"input": times, "output": weights, "interpolation": "LINEAR"}]
@@ -198,7 +201,7 @@ def glb_bytes(package, *, track=None, name=None):
             channels += [{"sampler": 1, "target": {"node": head, "path": "rotation"}},
                          {"sampler": 2, "target": {"node": head, "path": "translation"}}]
         doc["animations"] = [{"name": "speech", "samplers": samplers, "channels": channels}]
-        add_organ_animation(b, doc["animations"][0], package, organ_nodes, times, track.values)
+        add_organ_animation(b, doc["animations"][0], package, organ_nodes, times, track.values, eyes)
     blob = b.blob()
     doc["buffers"] = [{"byteLength": len(blob)}]
     doc["bufferViews"] = b.views

@@ -75,11 +75,14 @@ def rigid_motion_extras(motion, names):
     ``{"pivot": [x, y, z], "steps": [{"weight": k, "axis": [x, y, z], "degreesPerSd": d,
     "translationPerSd": [x, y, z], "range": [lo, hi] or null}, ...]}``: ``k`` indexes the morph
     weights (the package's parameter order); steps compose in order, each rotation about the
-    pivot applied after the ones before it, then the summed translations.
+    pivot applied after the ones before it, then the summed translations. A step that follows an
+    eye channel (:data:`runtime.pose.EYE_CHANNELS`) has ``"weight": null`` and ``"channel"``
+    naming it (its value is not a morph weight; a client without it holds the rest pose).
     """
     steps = []
     for step, k in zip(motion.steps, step_indices(motion, names)):
-        steps.append({"weight": int(k), "axis": [float(v) for v in step.axis],
+        where = {"weight": int(k)} if k is not None else {"weight": None, "channel": str(step.parameter)}
+        steps.append({**where, "axis": [float(v) for v in step.axis],
                       "degreesPerSd": float(step.degrees_per_sd),
                       "translationPerSd": [float(v) * MM_TO_M for v in step.translation_mm_per_sd],
                       "range": None if step.range is None else [float(v) for v in step.range]})
@@ -140,7 +143,7 @@ def add_organ_nodes(b, doc, package, *, png, parent=0):
     return nodes
 
 
-def add_organ_animation(b, animation, package, nodes, times, values):
+def add_organ_animation(b, animation, package, nodes, times, values, eyes=None):
     """Channels moving the organs with a track: rigid organs' rotation and translation, linear
     organs' morph weights.
 
@@ -152,6 +155,9 @@ def add_organ_animation(b, animation, package, nodes, times, values):
     nodes : dict, organ name -> node index (:func:`add_organ_nodes`)
     times : int, the accessor of the track's times (seconds)
     values : (N, P) float array, the track on the package's parameters, SD units
+    eyes : list of N dicts or None, optional
+        The eye channels per sample (:func:`runtime.pose.eye_samples`): the eyeballs and lids
+        turn with them, as rigid organs keyed by a channel.
     """
     names = package.parameter_names
     values = np.asarray(values, dtype=np.float64)
@@ -163,7 +169,8 @@ def add_organ_animation(b, animation, package, nodes, times, values):
                 weights = b.accessor(values.reshape(-1).astype(np.float32), "SCALAR")
             samplers = [(weights, "weights")]
         elif organ.motion.steps:
-            mats = [rigid_transform(organ.motion, alpha, names) for alpha in values]
+            per_sample = eyes if eyes is not None else [None] * len(values)
+            mats = [rigid_transform(organ.motion, alpha, names, eye) for alpha, eye in zip(values, per_sample)]
             quats = np.array([matrix_quaternion(m[:3, :3]) for m in mats])
             for i in range(1, len(quats)):       # the short way round between samples
                 if quats[i] @ quats[i - 1] < 0:
