@@ -5,6 +5,6 @@ meshing), :mod:`.uv` (seam-split UVs), :mod:`.texture` (procedural skin), :mod:`
 articulations as real motions), :mod:`.session` (motion-capture sessions with head motion, noise
 and gaps), :mod:`.photos` (calibrated photo sessions), :mod:`.skull` (skull and mandible subjects
 with CT volumes), :mod:`.fdp` (MPEG-4 feature points), :mod:`.organs` (the phantom's speech
-organs on its true jaw) and :mod:`.speaker` (a phantom session built into a package). The builder's own modules never import this package: a phantom is one
+organs on its true jaw), :mod:`.eyes` (eyeballs turned by gaze, lids closed by blink) and :mod:`.speaker` (a phantom session built into a package). The builder's own modules never import this package: a phantom is one
 more input to the builder, like a real session.
 """

@@ -154,8 +154,9 @@ def phantom_with_organs():
 
 def test_phantom_organs_are_the_six_and_ride_its_true_jaw(phantom_with_organs):
     phantom, package = phantom_with_organs
-    assert [o.name for o in package.organs] == ["upper_teeth", "lower_teeth", "upper_gums", "lower_gums", "tongue",
-                                                "mouth_cavity"]
+    # The mouth's six, then the eyes' organs (conformation/phantom/eyes.py).
+    assert [o.name for o in package.organs][:6] == ["upper_teeth", "lower_teeth", "upper_gums", "lower_gums",
+                                                    "tongue", "mouth_cavity"]
     jaw = package.organ("lower_teeth").motion
     np.testing.assert_allclose(jaw.pivot[1:], phantom.rig.condyle)
     assert [s.parameter for s in jaw.steps] == ["jaw_open", "jaw_advance"]

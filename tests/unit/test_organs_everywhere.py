@@ -13,7 +13,8 @@ def phantom():
     from conformation.phantom.fdp import with_mpeg4
     from conformation.phantom.head import phantom_package
 
-    return with_mpeg4(phantom_package(0, texture_size=32, n_samples=40))
+    # The mouth's organs only (the eyes' have their tests in test_eyes.py).
+    return with_mpeg4(phantom_package(0, texture_size=32, n_samples=40, eyes=False))
 
 
 def quaternion_matrix(q):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from runtime.errors import InputError
-from runtime.parameters import (HEAD_CHANNELS, PARAMETER_NAMES, ParameterError, alpha_vector, ignored_note,
+from runtime.parameters import (EYE_CHANNELS, HEAD_CHANNELS, PARAMETER_NAMES, ParameterError, alpha_vector, ignored_note,
                                 known_names, sort_names)
 
 FIVE = PARAMETER_NAMES[:5]
@@ -12,8 +12,8 @@ FIVE = PARAMETER_NAMES[:5]
 
 def test_known_names_are_the_speakers_then_the_standard_then_the_head():
     assert known_names(("tongue_tip", "jaw_open")) == ("tongue_tip", "jaw_open") + tuple(
-        n for n in PARAMETER_NAMES if n != "jaw_open") + HEAD_CHANNELS
-    assert known_names() == PARAMETER_NAMES + HEAD_CHANNELS
+        n for n in PARAMETER_NAMES if n != "jaw_open") + HEAD_CHANNELS + EYE_CHANNELS
+    assert known_names() == PARAMETER_NAMES + HEAD_CHANNELS + EYE_CHANNELS
 
 
 def test_sort_names_tells_absent_from_unknown():
