@@ -15,18 +15,21 @@ SCENES = {
     "lip_round+2-profile": ("profile", {"lip_round": 2.0}),
     # Rounded-open key texture mixed with spread-open: a convex blend of two key textures.
     "convex-blend-front": ("front", {"lip_round": 0.4, "lip_open": 2.0, "jaw_open": 1.0}),
+    # The eyes: both lids closed; the eyeballs turned toward the subject's left and down.
+    "blink-front": ("front", {}, {"blink": 1.0}),
+    "gaze_yaw+20-three_quarter": ("three_quarter", {}, {"gaze_yaw": 20.0, "gaze_pitch": 8.0}),
 }
 
 
-def render_scene(package, backend, camera, values, size=(256, 256)):
+def render_scene(package, backend, camera, values, size=(256, 256), eyes=None):
     with Renderer(package, size=size, camera=camera, background=(1.0, 1.0, 1.0), backend=backend) as renderer:
-        return renderer.render(package.alpha_vector(values))
+        return renderer.render(package.alpha_vector(values), eyes=eyes)
 
 
 @pytest.mark.parametrize("name", list(SCENES))
 def test_scene_matches_its_golden(phantom, backend, golden, name):
-    camera, values = SCENES[name]
-    golden(name, render_scene(phantom, backend, camera, values), backend)
+    camera, values, *eyes = SCENES[name]
+    golden(name, render_scene(phantom, backend, camera, values, eyes=eyes[0] if eyes else None), backend)
 
 
 def test_convex_blend_scene_really_mixes_two_key_textures(phantom):
