@@ -99,7 +99,7 @@ def _strip(width, pieces):
     return np.round(out * 255).astype(np.uint8)
 
 
-def eyeball_mesh(radius=EYE_RADIUS, rings=40, segments=48):
+def eyeball_mesh(radius=EYE_RADIUS, rings=24, segments=32):
     """A sphere about the origin in rings about +z, and u = angle from +z / 180 degrees.
 
     Returns
@@ -114,7 +114,7 @@ def eyeball_mesh(radius=EYE_RADIUS, rings=40, segments=48):
     return points, _grid(points, rings + 1, segments + 1), uv
 
 
-def lid_mesh(radius, edge_deg, span_deg, half_width_deg=62.0, rows=24, cols=36):
+def lid_mesh(radius, edge_deg, span_deg, half_width_deg=62.0, rows=12, cols=24):
     """A spherical shell about the origin between elevations ``edge`` and ``edge + span``.
 
     A point at elevation b (about +x, + up) and azimuth g is ``r (sin g, cos g sin b,
