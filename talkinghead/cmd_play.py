@@ -49,7 +49,7 @@ def run_demo(args):
     from speech.audio import write_wav
     from speech.espeak import synthesise
 
-    from .inputs import mouth_package, phones_track
+    from .inputs import mouth_package, phones_track, playable_on
 
     if args.output.suffix.lower() not in (".mp4", ".m4v", ".mov"):
         raise UserError(f"{args.output}: expected a video (.mp4), found {args.output.suffix or 'no suffix'!r}")
@@ -63,7 +63,8 @@ def run_demo(args):
     with tempfile.TemporaryDirectory(prefix="talkinghead-demo-") as tmp:
         wav = Path(tmp) / "speech.wav"
         write_wav(wav, synthesis.samples, synthesis.sample_rate)
-        result = playback.play(package, track, args.output, fps=args.fps, view=options.view_of(args), audio=wav,
+        result = playback.play(package, playable_on(track, package), args.output, fps=args.fps,
+                               view=options.view_of(args), audio=wav,
                                duration=synthesis.duration, quiet=args.quiet)
     if not args.quiet:
         spoken = sum(1 for p in synthesis.phones if p.phone != "sil")

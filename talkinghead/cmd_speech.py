@@ -20,7 +20,7 @@ from pathlib import Path
 from runtime.errors import InputError
 
 from . import options, playback
-from .inputs import mouth_package, mpeg4_package, phones_track
+from .inputs import mouth_package, mpeg4_package, phones_track, playable_on
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
 TRACK_SUFFIXES = (".csv", ".json")
@@ -142,7 +142,7 @@ def _write_outputs(args, phones, track, package, *, audio, duration, where, stag
         written.append(f"{args.timings}: {len(phones)} timed phones ({silences} of them silences)")
     suffix = args.output.suffix.lower()
     if suffix in VIDEO_SUFFIXES:
-        result = playback.play(package, track, args.output, fps=args.fps, view=options.view_of(args), audio=audio,
+        result = playback.play(package, playable_on(track, package), args.output, fps=args.fps, view=options.view_of(args), audio=audio,
                                duration=duration, quiet=args.quiet, max_frames=args.max_frames)
         written.append(f"{args.output}: {result.frames} frames, {result.duration:.2f} s with {where} as audio")
     elif suffix in TRACK_SUFFIXES:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from runtime.errors import InputError
 
-__all__ = ["ConvertError", "mouth_package", "mpeg4_package", "phones_track", "read_any_track", "read_play_input"]
+__all__ = ["ConvertError", "mouth_package", "mpeg4_package", "phones_track", "playable_on", "read_any_track", "read_play_input"]
 
 
 class ConvertError(InputError):
@@ -103,12 +103,43 @@ def phones_track(phones, package, track_package, fps, *, max_frames=None, blinks
     without eyes leaves them out when it plays them, with one note.
     """
     from runtime.lipsync.phonemes import phone_segments, segments_track
+    from runtime.tracks.mapping import clamp_to_package
 
     segments = phone_segments(phones)
     track = segments_track(segments, fps=fps, package=track_package, names=package.parameter_names,
                            max_frames=max_frames)
+    # The viseme targets are in SD units common to every speaker; where this speaker's range is
+    # narrower (the example's jaw_advance) the track is made to fit it here, so playing the track
+    # made for this speaker does not warn about values nobody asked for.
+    track, _ = clamp_to_package(track, package, warn=False)
     if blinks:
         from runtime.lipsync.blinks import with_eye_motion
 
         track = with_eye_motion(track, phones, seed=blink_seed)
     return track
+
+
+def playable_on(track, package):
+    """``track`` without the eye channels ``package`` has no eyes for.
+
+    A speech track carries blinks and gaze for any speaker it is written for (``--track``); the
+    speaker it was made for, if it has no eyes, plays it without them and without the note a
+    user's own track would get (the channels were not the user's).
+
+    Parameters
+    ----------
+    track : Track, on ``package``'s parameters then head and eye channels
+    package : ConformationPackage
+
+    Returns
+    -------
+    Track
+    """
+    from runtime.pose import EYE_CHANNELS, eye_channels
+    from runtime.tracks.timeline import Track
+
+    followed = eye_channels(package)
+    keep = [k for k, name in enumerate(track.parameters) if name not in EYE_CHANNELS or name in followed]
+    if len(keep) == len(track.parameters):
+        return track
+    return Track(track.times, track.values[:, keep], tuple(track.parameters[k] for k in keep))

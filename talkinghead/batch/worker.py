@@ -73,7 +73,7 @@ def _driver(job, package, mouth, scratch):
     contacts on ``mouth()``, the package with mouth feature points), its speech written into
     ``scratch`` as the video's audio.
     """
-    from ..inputs import phones_track, read_play_input
+    from ..inputs import phones_track, playable_on, read_play_input
 
     if job.driver != "text":
         track, duration = read_play_input(
@@ -84,7 +84,7 @@ def _driver(job, package, mouth, scratch):
     from speech.espeak import synthesise
 
     synthesis = synthesise(job.source, voice=job.voice, rate=job.rate)
-    track = phones_track(synthesis.phones, package, mouth(), job.fps)
+    track = playable_on(phones_track(synthesis.phones, package, mouth(), job.fps), package)
     if not job.is_video:
         return track, synthesis.duration, None
     audio = scratch / "speech.wav"
