@@ -14,10 +14,9 @@ import signal
 import sys
 import threading
 import warnings
-from pathlib import Path
 
-from . import commands
-from .errors import UserError, is_user_error
+from . import commands, outputs
+from .errors import is_user_error
 
 EXIT_USER_ERROR = 2
 
@@ -96,8 +95,10 @@ def main(argv=None):
             # whatever filters the host process set (a test runner turns them into errors).
             warnings.simplefilter("default", UserWarning)
             warnings.showwarning = _show_warning
-            _refuse_output_over_input(args)
-            return int(args.run(args) or 0)
+            outputs.check_command_outputs(args, _option_names(parser, args))
+            status = int(args.run(args) or 0)
+            sys.stdout.flush()               # stdout's own errors (a full disk) while they can be named
+            return status
     except _Terminated as stop:
         name = signal.Signals(stop.signum).name
         print(f"talkinghead {args.command}: stopped by {name}; nothing was left half-written", file=sys.stderr)
@@ -111,45 +112,43 @@ def main(argv=None):
         print(f"talkinghead {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as error:
+        error = _stdout_error(error) or error
         if not is_user_error(error):
             raise
         print(f"talkinghead {args.command}: error: {one_line(error)}", file=sys.stderr)
         return getattr(args, "user_error_status", EXIT_USER_ERROR)
 
 
-def _refuse_output_over_input(args):
-    """An output (``-o``) that is one of the command's input files would destroy it: refuse.
+def _option_names(parser, args):
+    """Argument name to the option as the user typed it (``-o``, ``--fit-report``, ``OUTPUT``),
+    from the parser of the (sub)command that ran, for messages about outputs."""
+    while True:
+        chosen = [action.choices[getattr(args, action.dest)] for action in parser._actions
+                  if isinstance(action, argparse._SubParsersAction) and getattr(args, action.dest, None)]
+        if not chosen:
+            break
+        parser = chosen[0]
+    return {action.dest: action.option_strings[0] if action.option_strings else (action.metavar or action.dest.upper())
+            for action in parser._actions if not isinstance(action.metavar, tuple)}
 
-    A command with more outputs names them in ``side_outputs`` (its parser's defaults): those
-    are not inputs, but two outputs naming one file are refused too.
+
+def _stdout_error(error):
+    """The OSError ``error``, when it is stdout's (``> /dev/full``), as an OutputError naming stdout.
+
+    A failed write to stdout carries no file name; a second flush fails the same way if stdout is
+    at fault. The unwritten bytes are then dropped (stdout pointed at /dev/null), so the
+    interpreter's last flush does not fail again.
     """
-    output = getattr(args, "output", None)
-    if not isinstance(output, (str, os.PathLike)) or str(output) == "-" or "%" in str(output):
-        return
-    output = Path(output)
-    side_outputs = getattr(args, "side_outputs", ())
-    for name, value in vars(args).items():
-        if name in ("output", "side_outputs"):
-            continue
-        for item in value if isinstance(value, (list, tuple)) else (value,):
-            if isinstance(item, str) and item and Path(item).is_file():
-                item = Path(item)                # an input given as text (some commands take str)
-            if not (isinstance(item, Path) and _same_file(item, output)):
-                continue
-            if name in side_outputs:
-                raise UserError(f"{output}: -o and --{name.replace('_', '-')} name the same file: "
-                                         "give each output its own name")
-            raise UserError(f"{output}: the output is also an input ({name.upper()}); writing it "
-                                     "would destroy that input: choose another output name")
+    from runtime.errors import OutputError
 
-
-def _same_file(a, b):
+    if not isinstance(error, OSError) or error.filename is not None or error.errno is None:
+        return None
     try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-        return a.resolve() == b.resolve()
+        sys.stdout.flush()
+        return None
     except OSError:
-        return False
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return OutputError(f"stdout: {error.strerror}: what the command printed could not be written whole")
 
 
 def one_line(error):

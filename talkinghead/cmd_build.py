@@ -17,6 +17,7 @@ from pathlib import Path
 
 from . import options
 from .errors import UserError
+from .outputs import file_arguments, outputs_together, refuse_clashes
 
 __all__ = ["register_build", "register_track", "run_build", "run_track", "write_phantom_session"]
 
@@ -41,7 +42,7 @@ def register_build(subparsers, formatter):
                         "format's own convention (as the three.js Lee Perry-Smith head's maps are): flip\n"
                         "it. Default: the format's convention. The --report pictures show which is right")
     parser.add_argument("--report", type=Path, help="write an HTML report here")
-    parser.add_argument("--levels", type=int, default=0,
+    parser.add_argument("--levels", type=_levels, default=0,
                         help="lattice levels of a matching stage before the neutral fit (default 0: none, the\n"
                         "landmark similarity only; levels follow the coarse fleshpoint surface, and its\n"
                         "creases with it)")
@@ -56,7 +57,26 @@ def register_build(subparsers, formatter):
     parser.add_argument("--texture-size", type=int,
                         help="texels (square) of the fitted textures (default: the generic texture's, else 1024)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    parser.set_defaults(run=run_build)
+    parser.set_defaults(run=run_build, side_outputs=("report",))
+
+
+#: The most lattice levels ``build --levels`` takes: level l has 4 * 2**l cells along the head's
+#: longest side, so level 6 (256 cells, under 1 mm on a head) is already far finer than the
+#: fleshpoints a session has (centimetres apart); at 20 the cell indices no longer fit 64 bits.
+MAX_BUILD_LEVELS = 6
+
+
+def _levels(text):
+    """``--levels``: lattice levels 0 to :data:`MAX_BUILD_LEVELS`, refused before any work."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = None
+    if value is None or not 0 <= value <= MAX_BUILD_LEVELS:
+        raise argparse.ArgumentTypeError(f"expected lattice levels 0 to {MAX_BUILD_LEVELS}, found {text!r}")
+    return value
 
 
 def run_build(args):
@@ -67,7 +87,9 @@ def run_build(args):
     from conformation.speaker.settings import BuildSettings
     from runtime.package import save_package
 
+    _refuse_outputs_over_session(args, args.session)
     session = load_session(args.session, generic=args.generic, landmarks=args.landmarks, max_gap=args.max_gap)
+    _refuse_outputs_over_session(args, args.session, session)
     if session.generic_mesh is None or session.generic_landmarks is None:
         raise UserError(f"{args.session}: no generic mesh: give --generic MESH --landmarks JSON")
     generic = load_generic(session.generic_mesh, session.generic_landmarks, texture=args.texture,
@@ -75,10 +97,15 @@ def run_build(args):
     if args.texture_size is not None and not 16 <= args.texture_size <= 8192:
         raise UserError(f"--texture-size: expected 16 to 8192 texels, found {args.texture_size}")
     settings = BuildSettings(levels=args.levels, texture_model=args.texture_model, texture_size=args.texture_size)
-    result = build_session(session, generic, settings=settings, quiet=args.quiet)
-    save_package(result.package, args.output)
-    if args.report:
-        write_report(result, args.report)
+    with outputs_together() as stage:
+        # Reserved before the build, so a folder that cannot take an output fails in a second,
+        # and committed together after it: a failed report leaves no package either.
+        package_tmp = stage.reserve(args.output)
+        report_tmp = stage.reserve(args.report) if args.report else None
+        result = build_session(session, generic, settings=settings, quiet=args.quiet)
+        save_package(result.package, package_tmp)
+        if report_tmp is not None:
+            write_report(result, report_tmp)
     s = result.summary
     look = s["appearance"]
     fit = f", fit PSNR mean {look['fit_psnr_db']['mean']:.1f} dB" if "fit_psnr_db" in look else ""
@@ -86,6 +113,18 @@ def run_build(args):
           f"{100 * result.model.explained:.1f} %; fleshpoint reconstruction mean "
           f"{s['fleshpoint_reconstruction_mm']['mean']:.2f} mm; textures: {look['model']} "
           f"({look['textures']}{fit}); {s['total_s']:.1f} s")
+
+
+def _refuse_outputs_over_session(args, folder, session=None):
+    """The session's files are inputs too (its capture, session.toml, and the generic mesh and
+    landmarks it names, perhaps outside the folder): no output of ``build`` may be one of them."""
+    if session is None:
+        inputs = [path for path in Path(folder).rglob("*") if path.is_file()]
+    else:
+        inputs = [path for path in (session.generic_mesh, session.generic_landmarks) if path is not None]
+    outputs = {name: Path(value) for name, value in (("output", args.output), ("report", args.report)) if value}
+    for path in inputs:
+        refuse_clashes(outputs, {"session": path}, {"session": "SESSION"})
 
 
 def register_track(subparsers, formatter):
@@ -109,7 +148,7 @@ def register_track(subparsers, formatter):
                         help="fit: regularised least squares of M + A alpha at the fleshpoints (weighted by\n"
                         "the model's residual, Gaussian prior in SD units); guided: the build's guided-PCA\n"
                         "steps (the training frames get their training alpha back)")
-    parser.set_defaults(run=run_track)
+    parser.set_defaults(run=run_track, side_outputs=("fit_report",))
 
 
 def run_track(args):
@@ -123,11 +162,16 @@ def run_track(args):
     if args.output.suffix.lower() not in TRACK_SUFFIXES:
         raise UserError(f"{args.output}: expected a track output ({', '.join(TRACK_SUFFIXES)}), "
                         f"found {args.output.suffix or 'no extension'!r}")
-    package = load_package(args.package)
-    track, info = track_mocap(package, read_mocap(args.mocap), method=args.method, head_pose=not args.no_head_pose)
-    write_track(track, args.output)
     fit_path = args.fit_report or args.output.with_suffix(".fit.csv")
-    _write_fit_report(fit_path, track, info)
+    if args.fit_report is None:          # the default name, derived here, is checked as one given would be
+        refuse_clashes({"output": args.output, "fit_report": fit_path}, file_arguments(args)[1])
+    package = load_package(args.package)
+    with outputs_together() as stage:
+        track_tmp, fit_tmp = stage.reserve(args.output), stage.reserve(fit_path)
+        track, info = track_mocap(package, read_mocap(args.mocap), method=args.method,
+                                  head_pose=not args.no_head_pose)
+        write_track(track, track_tmp)
+        _write_fit_report(fit_tmp, track, info)
     flagged = len(set(info["unexplained_frames"]) | set(info["outside_range_frames"]))
     print(f"wrote {args.output}: {info['frames']} frames from {info['points']} points; fit RMS "
           f"{info['fit_rms_mm']:.2f} mm ({flagged} frames flagged); per-frame fit in {fit_path}")

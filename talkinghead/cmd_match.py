@@ -54,7 +54,7 @@ def register_match(subparsers, formatter):
     p.add_argument("--histogram", metavar="h.png", help="histogram of distances (PNG)")
     p.add_argument("--distance-map", metavar="d.png",
                    help="matched mesh coloured red <1 mm, orange <2 mm, yellow <5 mm (PNG)")
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, side_outputs=("report", "histogram", "distance_map"))
     return p
 
 

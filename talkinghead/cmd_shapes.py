@@ -158,7 +158,7 @@ def register_shapes(subparsers, formatter):
     b.add_argument("--figures", type=Path, metavar="DIR", help="write modes.png (-3/+3 SD), "
                    "variance.png and errors.png (Figure 10) here")
     b.add_argument("-q", "--quiet", action="store_true")
-    b.set_defaults(run=run_build)
+    b.set_defaults(run=run_build, side_outputs=("report", "figures"))
 
     f = sub.add_parser(
         "fit", help="mode values (SD units) and reconstruction error of a mesh",
@@ -192,7 +192,7 @@ def register_shapes(subparsers, formatter):
     n.add_argument("--decimate", type=int, default=15000, metavar="V",
                    help="simplify the target to about V vertices first")
     n.add_argument("--report", type=Path, metavar="report.json")
-    n.set_defaults(run=run_normalise)
+    n.set_defaults(run=run_normalise, side_outputs=("report",))
 
 
 def _meshes(paths):

@@ -10,7 +10,6 @@ everything it depends on has worked: an error leaves no file behind.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import tempfile
 import time
@@ -21,6 +20,7 @@ from runtime.errors import InputError
 
 from . import options, playback
 from .inputs import mouth_package, mpeg4_package, phones_track
+from .outputs import outputs_together
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
 TRACK_SUFFIXES = (".csv", ".json")
@@ -43,6 +43,21 @@ def _check_suffix(path, allowed, what):
         raise SpeechCommandError(f"{path}: expected a file name, found a folder")
     if not os.access(path.parent, os.W_OK):
         raise SpeechCommandError(f"{path}: the folder {path.parent} is not writable")
+
+
+def _utf8_text(text, where):
+    """``text`` as given on the command line, refused if it is not UTF-8.
+
+    A byte that is not UTF-8 in an argument reaches Python as a lone surrogate (``\\udcff`` for
+    0xff), which no speech engine can encode: say which byte and where.
+    """
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as error:
+        byte = ord(text[error.start]) - 0xDC00 if 0xDC80 <= ord(text[error.start]) <= 0xDCFF else None
+        found = f"byte {byte:#04x}" if byte is not None else f"the lone surrogate U+{ord(text[error.start]):04X}"
+        raise SpeechCommandError(f"{where}: expected UTF-8 text, found {found} at character {error.start}") from None
+    return text
 
 
 def _package(path, *, quiet):
@@ -72,36 +87,6 @@ def _bar(quiet, total, desc, unit):
             state["done"] = int(done)
 
     return bar, update
-
-
-@contextlib.contextmanager
-def _outputs_together():
-    """Write side outputs to temporaries and rename them into place only if the block succeeds.
-
-    Yields ``stage(path, write)``: ``write(tmp)`` writes the output to a temporary beside
-    ``path`` (same suffix, so writers that choose the format by suffix see the right one).
-    An error anywhere in the block removes every temporary: either all outputs appear or none.
-    """
-    from runtime import atomic
-
-    staged = []
-
-    def stage(path, write):
-        tmp = atomic.reserve(path)
-        staged.append((tmp, path))
-        try:
-            write(tmp)
-        except OSError as error:
-            raise atomic.output_error(error, path, tmp) from error
-
-    try:
-        yield stage
-    except BaseException:
-        for tmp, _ in staged:
-            atomic.discard(tmp)
-        raise
-    for tmp, path in staged:
-        atomic.commit(tmp, path)
 
 
 def _write_outputs(args, phones, track, package, *, audio, duration, where, stage):
@@ -179,13 +164,14 @@ def run_say(args):
     _check_suffix(args.track, TRACK_SUFFIXES, "a track")
     _check_suffix(args.timings, TIMINGS_SUFFIXES, "a timings file")
     _check_suffix(args.speech, (".wav",), "a WAV file")
+    _utf8_text(args.text, "TEXT")
     started = time.perf_counter()
     bar, update = _bar(args.quiet, len(args.text), "speaking", "char")
     with bar:
         synthesis = synthesise(args.text, voice=args.voice, rate=args.rate, progress=update)
     package, track_package = _package(args.package, quiet=args.quiet)
     track = phones_track(synthesis.phones, package, track_package, args.fps, max_frames=args.max_frames)
-    with tempfile.TemporaryDirectory(prefix="talkinghead-say-") as tmp, _outputs_together() as stage:
+    with tempfile.TemporaryDirectory(prefix="talkinghead-say-") as tmp, outputs_together() as stage:
         wav = Path(tmp) / "speech.wav"
         write_wav(wav, synthesis.samples, synthesis.sample_rate)
         written = []
@@ -227,7 +213,7 @@ def register_lipsync(subparsers, formatter):
 
 def _transcript(args):
     if args.transcript is None:
-        return args.text
+        return None if args.text is None else _utf8_text(args.text, "--text")
     try:
         return args.transcript.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as error:
@@ -256,7 +242,7 @@ def run_lipsync(args):
             phones = aligner.recognise(audio, progress=update)
     package, track_package = _package(args.package, quiet=args.quiet)
     track = phones_track(phones, package, track_package, args.fps, max_frames=args.max_frames)
-    with _outputs_together() as stage:
+    with outputs_together() as stage:
         written = _write_outputs(args, phones, track, package, audio=args.speech, duration=audio.duration,
                                  where=str(args.speech), stage=stage)
     if not args.quiet:
