@@ -129,7 +129,13 @@ def _linear_premultiplied(image):
 
 
 def _writer(path):
-    out = oiio.ImageOutput.create(str(path))
+    # The writer is chosen by the extension alone: the name itself may hold bytes that are not
+    # UTF-8 (a lone surrogate in Python), which OpenImageIO's str arguments cannot take.
+    try:
+        path.suffix.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ImageOutputError(f"{path}: no image writer for extension {path.suffix!r}: not UTF-8") from None
+    out = oiio.ImageOutput.create(f"image{path.suffix}")
     if out is None:
         raise ImageOutputError(f"{path}: no image writer for extension {path.suffix!r}: {oiio.geterror()}")
     return out

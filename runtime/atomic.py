@@ -62,15 +62,30 @@ def reserve(path, *, suffix=None):
         The folder is missing, read-only or full (the message names ``path``).
     """
     path = Path(path)
+    suffix = path.suffix if suffix is None else suffix
     try:
         fd, tmp = tempfile.mkstemp(
-            dir=path.parent if str(path.parent) else ".", prefix=f".{path.stem}.",
-            suffix=path.suffix if suffix is None else suffix,
+            dir=path.parent if str(path.parent) else ".", prefix=f".{_text_name(path.stem, 'tmp')}.",
+            suffix=_text_name(suffix, ""),
         )
     except OSError as error:
         raise output_error(error, path) from error
     os.close(fd)
     return Path(tmp)
+
+
+def _text_name(name, instead):
+    """``name`` if it is valid Unicode, else ``instead``.
+
+    A file name with a byte that is not UTF-8 (``img\\xff.png``) reaches Python with a lone
+    surrogate, which encoders given a str (OpenImageIO, FFmpeg) cannot take: the temporary
+    they write gets a plain name, and only the final rename uses the user's.
+    """
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        return instead
+    return name
 
 
 def ensure_space(tmp, nbytes, path=None):

@@ -96,9 +96,8 @@ def main(argv=None):
             warnings.simplefilter("default", UserWarning)
             warnings.showwarning = _show_warning
             outputs.check_command_outputs(args, _option_names(parser, args))
-            status = int(args.run(args) or 0)
-            sys.stdout.flush()               # stdout's own errors (a full disk) while they can be named
-            return status
+            with _stdout_named():
+                return int(args.run(args) or 0)
     except _Terminated as stop:
         name = signal.Signals(stop.signum).name
         print(f"talkinghead {args.command}: stopped by {name}; nothing was left half-written", file=sys.stderr)
@@ -112,7 +111,6 @@ def main(argv=None):
         print(f"talkinghead {args.command}: interrupted", file=sys.stderr)
         return 130
     except Exception as error:
-        error = _stdout_error(error) or error
         if not is_user_error(error):
             raise
         print(f"talkinghead {args.command}: error: {one_line(error)}", file=sys.stderr)
@@ -132,23 +130,51 @@ def _option_names(parser, args):
             for action in parser._actions if not isinstance(action.metavar, tuple)}
 
 
-def _stdout_error(error):
-    """The OSError ``error``, when it is stdout's (``> /dev/full``), as an OutputError naming stdout.
+class _NamedStdout:
+    """``sys.stdout`` whose write errors name it: printing to ``> /dev/full`` gives "stdout: No
+    space left on device", not an errno without a file. Everything else is the stream's own."""
 
-    A failed write to stdout carries no file name; a second flush fails the same way if stdout is
-    at fault. The unwritten bytes are then dropped (stdout pointed at /dev/null), so the
-    interpreter's last flush does not fail again.
-    """
-    from runtime.errors import OutputError
+    def __init__(self, stream):
+        self._stream = stream
 
-    if not isinstance(error, OSError) or error.filename is not None or error.errno is None:
-        return None
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+    def _failed(self, error):
+        from runtime.errors import OutputError
+
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            # The unwritten bytes go nowhere, so the interpreter's last flush does not fail again.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+        return OutputError(f"stdout: {error.strerror or error}: what the command printed could not be written whole")
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as error:
+            raise self._failed(error) from error
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as error:
+            raise self._failed(error) from error
+
+
+@contextlib.contextmanager
+def _stdout_named():
+    """Stdout's write errors name stdout while the command runs (and at its final flush)."""
+    stream = sys.stdout
+    sys.stdout = _NamedStdout(stream)
     try:
+        yield
         sys.stdout.flush()
-        return None
-    except OSError:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return OutputError(f"stdout: {error.strerror}: what the command printed could not be written whole")
+    finally:
+        sys.stdout = stream
 
 
 def one_line(error):

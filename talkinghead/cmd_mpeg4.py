@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .inputs import ConvertError, mpeg4_package, read_any_track  # noqa: F401  (mpeg4_package: public here too)
+from .inputs import ConvertError, frames_of, mpeg4_package, read_any_track  # noqa: F401  (mpeg4_package: public here too)
 from .options import add_max_frames, add_strict, frame_rate
 
 
@@ -50,7 +50,8 @@ def run_convert(args):
         if package is None:
             raise ConvertError(f"{args.output}: a .fap stream is made through a package: give --package PKG")
         track = clamp_to_package(track, package)[0]        # read onto the package already
-        stream = track_to_faps(track, mpeg4_package(package), fps=args.fps, max_frames=args.max_frames)
+        with frames_of(args.input):
+            stream = track_to_faps(track, mpeg4_package(package), fps=args.fps, max_frames=args.max_frames)
         write_fap(stream, args.output, form=args.fap_form)
         what = f"{stream.n_frames} frames at {stream.fps:g} fps, {int(stream.mask[0].sum())} FAPs"
     else:
@@ -89,7 +90,8 @@ def run_export(args):
     if track is not None:
         # An animation plays what the package can show: a glTF viewer would extrapolate 1e300.
         track = clamp_to_package(track, package)[0]        # read onto the package already
-    write_glb(package, args.output, track=track)
+    with frames_of(args.track):
+        write_glb(package, args.output, track=track)
     extra = f", animation {track.duration:.2f} s" if track is not None else ""
     print(f"wrote {args.output}: {package.n_vertices} vertices, {package.n_parameters} morph targets{extra}")
     return 0

@@ -80,7 +80,7 @@ def register_play(subparsers, formatter):
 def run_play(args):
     from runtime.package import load_package
 
-    from .inputs import read_play_input
+    from .inputs import frames_of, read_play_input
 
     if (args.track is None) == (args.phonemes is None):
         raise UserError("give either a TRACK or --phonemes FILE")
@@ -89,10 +89,11 @@ def run_play(args):
         args.track or args.phonemes, package=package, fps=args.fps, phonemes=args.phonemes is not None, audio=args.audio,
         strict=args.strict, max_frames=args.max_frames,
     )
-    result = playback.play(
-        package, track, args.output, fps=args.fps, view=options.view_of(args), audio=args.audio,
-        interpolation=args.interpolation, duration=duration, quiet=args.quiet, max_frames=args.max_frames,
-    )
+    with frames_of(args.track or args.phonemes):
+        result = playback.play(
+            package, track, args.output, fps=args.fps, view=options.view_of(args), audio=args.audio,
+            interpolation=args.interpolation, duration=duration, quiet=args.quiet, max_frames=args.max_frames,
+        )
     _report(result, args.quiet)
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 from runtime.errors import InputError
 
+from . import options
+
 #: Where ``npm ci --prefix examples/threejs`` (install.sh) puts three.js, relative to a checkout.
 THREE_IN_CHECKOUT = Path("examples") / "threejs" / "node_modules" / "three"
 
@@ -47,7 +49,9 @@ def register_serve(subparsers, formatter):
         "--allow-origin", action="append", default=[], metavar="ORIGIN",
         help="a web page origin (http://host:port) whose scripts may connect, besides the viewer's own; '*': any",
     )
-    parser.add_argument("--max-rate", type=float, default=250.0, metavar="FPS",
+    # A finite rate, refused by the parser otherwise: nan and inf (and 1e400, which is inf) have
+    # no whole burst size.
+    parser.add_argument("--max-rate", type=options.non_negative_number, default=250.0, metavar="FPS",
                         help="frames per second one publisher may send (0: no limit)")
     parser.add_argument("--queue", type=int, default=64, metavar="FRAMES",
                         help="frames kept per slow subscriber before the oldest are dropped")

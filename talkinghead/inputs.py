@@ -7,11 +7,13 @@ package once. Not a command module: ``batch``'s workers import it as the command
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from runtime.errors import InputError
 
-__all__ = ["ConvertError", "mouth_package", "mpeg4_package", "phones_track", "read_any_track", "read_play_input"]
+__all__ = ["ConvertError", "frames_of", "mouth_package", "mpeg4_package", "phones_track", "read_any_track",
+           "read_play_input"]
 
 
 class ConvertError(InputError):
@@ -27,6 +29,20 @@ def mpeg4_package(package):
     return package
 
 
+@contextlib.contextmanager
+def frames_of(path):
+    """A frame-count limit met in the block names ``path``, the input whose duration asked for the
+    frames (``track.csv: duration 1e+09 s at 25 fps is ... frames, over the limit``)."""
+    from runtime.limits import FrameLimitError
+
+    try:
+        yield
+    except FrameLimitError as error:
+        if path is None or str(error).startswith(str(path)):
+            raise
+        raise FrameLimitError(f"{path}: {error}") from None
+
+
 def read_any_track(path, *, package=None, fps=25.0, strict=False, max_frames=None):
     """:func:`runtime.tracks.read_any_track`; a ``.fap`` needs a package with FDP points
     (:func:`mpeg4_package`)."""
@@ -37,7 +53,8 @@ def read_any_track(path, *, package=None, fps=25.0, strict=False, max_frames=Non
         if package is None:
             raise ConvertError(f"{path}: a .fap stream becomes a track through a package: give --package PKG")
         package = mpeg4_package(package)
-    return read(path, package=package, fps=fps, strict=strict, max_frames=max_frames)
+    with frames_of(path):
+        return read(path, package=package, fps=fps, strict=strict, max_frames=max_frames)
 
 
 def read_play_input(path, *, package, fps=25.0, phonemes=False, audio=None, strict=False, max_frames=None):

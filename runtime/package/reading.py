@@ -21,6 +21,7 @@ from runtime.package.records import (
     Textures,
 )
 from runtime.package.validation import validate_manifest, validate_values
+from runtime.text import not_a_file
 
 __all__ = ["load_package", "read_manifest"]
 
@@ -48,6 +49,9 @@ def load_package(path):
         If ``path`` does not exist.
     """
     path = Path(path)
+    kind = not_a_file(path)
+    if kind is not None:                 # a folder, a FIFO, /dev/zero: there, but no package
+        raise PackageFormatError(path, "file", "a package file (.cpkg)", kind)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such package file")
     with _open_archive(path) as zf:

@@ -222,6 +222,13 @@ def read_json_track(path, *, parameters=None):
         raise TrackFormatError(
             path, f"invalid JSON: {exc.msg} (column {exc.colno})", line=exc.lineno
         ) from None
+    except RecursionError:
+        # A track is three levels deep (object, frames, frame); the parser recurses per level,
+        # so arrays nested thousands deep exhaust the interpreter's stack: a format error.
+        raise TrackFormatError(
+            path, "expected a JSON object of lists of numbers (3 levels deep), found values nested too "
+            "deeply to read"
+        ) from None
     if not isinstance(doc, dict):
         raise TrackFormatError(path, f"expected a JSON object, found {type(doc).__name__}")
     for key in doc:
