@@ -95,7 +95,8 @@ def main(argv=None):
             # whatever filters the host process set (a test runner turns them into errors).
             warnings.simplefilter("default", UserWarning)
             warnings.showwarning = _show_warning
-            outputs.check_command_outputs(args, _option_names(parser, args))
+            args.option_names = _option_names(parser, args)     # for a command's own output checks
+            outputs.check_command_outputs(args)
             with _stdout_named():
                 return int(args.run(args) or 0)
     except _Terminated as stop:

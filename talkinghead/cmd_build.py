@@ -124,7 +124,7 @@ def _refuse_outputs_over_session(args, folder, session=None):
         inputs = [path for path in (session.generic_mesh, session.generic_landmarks) if path is not None]
     outputs = {name: Path(value) for name, value in (("output", args.output), ("report", args.report)) if value}
     for path in inputs:
-        refuse_clashes(outputs, {"session": path}, {"session": "SESSION"})
+        refuse_clashes(outputs, {"session": path}, getattr(args, "option_names", None))
 
 
 def register_track(subparsers, formatter):
@@ -164,7 +164,8 @@ def run_track(args):
                         f"found {args.output.suffix or 'no extension'!r}")
     fit_path = args.fit_report or args.output.with_suffix(".fit.csv")
     if args.fit_report is None:          # the default name, derived here, is checked as one given would be
-        refuse_clashes({"output": args.output, "fit_report": fit_path}, file_arguments(args)[1])
+        refuse_clashes({"output": args.output, "fit_report": fit_path}, file_arguments(args)[1],
+                       getattr(args, "option_names", None))
     package = load_package(args.package)
     with outputs_together() as stage:
         track_tmp, fit_tmp = stage.reserve(args.output), stage.reserve(fit_path)

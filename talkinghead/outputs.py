@@ -118,9 +118,8 @@ def refuse_clashes(outputs, inputs, option_names=None):
         for source, source_path in inputs.items():
             if same_file(path, source_path):
                 raise OutputClashError(
-                    f"{path}: the output {_shown(name, option_names)} is also an input "
-                    f"({_shown(source, option_names)}); writing it would destroy that input: "
-                    "choose another output name")
+                    f"{path}: the output is also an input ({_shown(source, option_names)}); writing it as "
+                    f"{_shown(name, option_names)} would destroy that input: choose another output name")
 
 
 def check_command_outputs(args, option_names=None):
