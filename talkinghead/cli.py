@@ -14,10 +14,9 @@ import signal
 import sys
 import threading
 import warnings
-from pathlib import Path
 
-from . import commands
-from .errors import UserError, is_user_error
+from . import commands, outputs
+from .errors import is_user_error
 
 EXIT_USER_ERROR = 2
 
@@ -96,8 +95,10 @@ def main(argv=None):
             # whatever filters the host process set (a test runner turns them into errors).
             warnings.simplefilter("default", UserWarning)
             warnings.showwarning = _show_warning
-            _refuse_output_over_input(args)
-            return int(args.run(args) or 0)
+            args.option_names = _option_names(parser, args)     # for a command's own output checks
+            outputs.check_command_outputs(args)
+            with _stdout_named():
+                return int(args.run(args) or 0)
     except _Terminated as stop:
         name = signal.Signals(stop.signum).name
         print(f"talkinghead {args.command}: stopped by {name}; nothing was left half-written", file=sys.stderr)
@@ -117,39 +118,64 @@ def main(argv=None):
         return getattr(args, "user_error_status", EXIT_USER_ERROR)
 
 
-def _refuse_output_over_input(args):
-    """An output (``-o``) that is one of the command's input files would destroy it: refuse.
-
-    A command with more outputs names them in ``side_outputs`` (its parser's defaults): those
-    are not inputs, but two outputs naming one file are refused too.
-    """
-    output = getattr(args, "output", None)
-    if not isinstance(output, (str, os.PathLike)) or str(output) == "-" or "%" in str(output):
-        return
-    output = Path(output)
-    side_outputs = getattr(args, "side_outputs", ())
-    for name, value in vars(args).items():
-        if name in ("output", "side_outputs"):
-            continue
-        for item in value if isinstance(value, (list, tuple)) else (value,):
-            if isinstance(item, str) and item and Path(item).is_file():
-                item = Path(item)                # an input given as text (some commands take str)
-            if not (isinstance(item, Path) and _same_file(item, output)):
-                continue
-            if name in side_outputs:
-                raise UserError(f"{output}: -o and --{name.replace('_', '-')} name the same file: "
-                                         "give each output its own name")
-            raise UserError(f"{output}: the output is also an input ({name.upper()}); writing it "
-                                     "would destroy that input: choose another output name")
+def _option_names(parser, args):
+    """Argument name to the option as the user typed it (``-o``, ``--fit-report``, ``OUTPUT``),
+    from the parser of the (sub)command that ran, for messages about outputs."""
+    while True:
+        chosen = [action.choices[getattr(args, action.dest)] for action in parser._actions
+                  if isinstance(action, argparse._SubParsersAction) and getattr(args, action.dest, None)]
+        if not chosen:
+            break
+        parser = chosen[0]
+    return {action.dest: action.option_strings[0] if action.option_strings else (action.metavar or action.dest.upper())
+            for action in parser._actions if not isinstance(action.metavar, tuple)}
 
 
-def _same_file(a, b):
+class _NamedStdout:
+    """``sys.stdout`` whose write errors name it: printing to ``> /dev/full`` gives "stdout: No
+    space left on device", not an errno without a file. Everything else is the stream's own."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+    def _failed(self, error):
+        from runtime.errors import OutputError
+
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            # The unwritten bytes go nowhere, so the interpreter's last flush does not fail again.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), self._stream.fileno())
+        return OutputError(f"stdout: {error.strerror or error}: what the command printed could not be written whole")
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as error:
+            raise self._failed(error) from error
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as error:
+            raise self._failed(error) from error
+
+
+@contextlib.contextmanager
+def _stdout_named():
+    """Stdout's write errors name stdout while the command runs (and at its final flush)."""
+    stream = sys.stdout
+    sys.stdout = _NamedStdout(stream)
     try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-        return a.resolve() == b.resolve()
-    except OSError:
-        return False
+        yield
+        sys.stdout.flush()
+    finally:
+        sys.stdout = stream
 
 
 def one_line(error):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .inputs import ConvertError, mpeg4_package, read_any_track  # noqa: F401  (mpeg4_package: public here too)
+from .inputs import ConvertError, frames_of, mpeg4_package, read_any_track  # noqa: F401  (mpeg4_package: public here too)
 from .options import add_max_frames, add_strict, frame_rate
 
 
@@ -67,7 +67,8 @@ def run_convert(args):
         if package is None:
             raise ConvertError(f"{args.output}: a .fap stream is made through a package: give --package PKG")
         track = clamp_to_package(track, package)[0]        # read onto the package already
-        stream = track_to_faps(track, mpeg4_package(package), fps=args.fps, max_frames=args.max_frames)
+        with frames_of(args.input):
+            stream = track_to_faps(track, mpeg4_package(package), fps=args.fps, max_frames=args.max_frames)
         write_fap(stream, args.output, form=args.fap_form)
         what = f"{stream.n_frames} frames at {stream.fps:g} fps, {int(stream.mask[0].sum())} FAPs"
     else:
@@ -133,7 +134,8 @@ def run_export(args):
         with atomic_path(args.output, suffix=".tmp") as tmp:
             Path(tmp).write_bytes(data)
     else:
-        write_glb(package, args.output, track=track)
+        with frames_of(args.track):
+            write_glb(package, args.output, track=track)
     extra = f", animation {track.duration:.2f} s" if track is not None else ""
     shapes = f" + {len(package.calibration.names)} {package.calibration.scheme}" if args.arkit else ""
     print(f"wrote {args.output}: {package.n_vertices} vertices, {package.n_parameters}{shapes} morph targets{extra}")
