@@ -13,12 +13,15 @@ from pathlib import Path
 from runtime.lipsync.phonemes import phoneme_track
 from runtime.mpeg4.basis import faps_to_track
 from runtime.mpeg4.fap_files import read_fap
+from runtime.text import not_a_file
 from runtime.tracks.files import TRACK_SUFFIXES, TrackFormatError, read_track
 from runtime.tracks.mapping import map_to_package
 
 __all__ = ["FAP_SUFFIX", "FORMATS", "PHONEME_SUFFIXES", "read_any_track"]
 
 PHONEME_SUFFIXES = (".txt", ".tsv", ".lab")
+#: How much of a CSV is read to tell a Live Link Face take from a track (its header line).
+_SNIFF_BYTES = 64 * 1024
 FAP_SUFFIX = ".fap"
 
 
@@ -31,14 +34,22 @@ def _track_file(path, package, fps, max_frames):
 
 
 def _is_live_link(path):
-    """Whether a CSV's first field is Live Link Face's ``Timecode`` (a take, not a track)."""
+    """Whether a CSV's first field is Live Link Face's ``Timecode`` (a take, not a track).
+
+    Only a regular file is sniffed, and only its first :data:`_SNIFF_BYTES`: a named pipe read
+    here would lose what the track reader needs, and a device (``/dev/zero``) has no end; the
+    track reader refuses or reads those in its own words.
+    """
+    if not_a_file(path) is not None:
+        return False
     try:
-        with open(path, encoding="utf-8-sig", errors="replace") as f:
-            for line in f:
-                if line.strip() and not line.lstrip().startswith("#"):
-                    return line.split(",", 1)[0].strip() == "Timecode"
+        with open(path, "rb") as f:
+            head = f.read(_SNIFF_BYTES)
     except OSError:
         return False          # read_track reports the file's own problem
+    for line in head.decode("utf-8-sig", errors="replace").splitlines():
+        if line.strip() and not line.lstrip().startswith("#"):
+            return line.split(",", 1)[0].strip() == "Timecode"
     return False
 
 

@@ -457,3 +457,21 @@ def test_head_pose_centre_is_the_middle_of_the_articulation_bounds():
         basis = np.array([[[0, 0, 0], [5, 0, 0]]], np.float32)  # +-2 SD: x spans -0..20
 
     np.testing.assert_allclose(head_pose_centre(Box), [10, 10, 15])
+
+
+def test_a_csv_track_from_a_named_pipe_is_read_whole(tmp_path):
+    """Telling a Live Link Face take from a track must not eat the pipe the track reader reads."""
+    import os
+    import threading
+
+    from runtime.tracks import read_any_track
+
+    pipe = tmp_path / "made.csv"
+    os.mkfifo(pipe)
+    writer = threading.Thread(target=lambda: pipe.write_text("time,jaw_open\n0.0,0.0\n0.5,1.5\n"))
+    writer.start()
+    try:
+        track = read_any_track(pipe)
+    finally:
+        writer.join(timeout=10)
+    assert track.parameters == ("jaw_open",) and list(track.column("jaw_open")) == [0.0, 1.5]
