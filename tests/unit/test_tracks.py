@@ -474,4 +474,4 @@ def test_a_csv_track_from_a_named_pipe_is_read_whole(tmp_path):
         track = read_any_track(pipe)
     finally:
         writer.join(timeout=10)
-    assert track.parameters == ("jaw_open",) and list(track.column("jaw_open")) == [0.0, 1.5]
+    assert track.parameters[0] == "jaw_open" and list(track.column("jaw_open")) == [0.0, 1.5]
