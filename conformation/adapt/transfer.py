@@ -32,7 +32,7 @@ import numpy as np
 
 from conformation.registration import FrameDeformer, locate, place, register, vertex_locations
 
-__all__ = ["Transfer", "anatomy_scale", "chin_jaw", "copied_columns", "jaw_columns", "mouth_inside", "transfer_articulation"]
+__all__ = ["Transfer", "anatomy_scale", "chin_jaw", "copied_columns", "inside_jaw_weight", "jaw_columns", "mouth_inside", "transfer_articulation"]
 
 #: A head more than this many times larger or smaller than the speaker (mm) is a unit mistake.
 MAX_SIZE_RATIO = 2.5
@@ -44,6 +44,10 @@ SMOOTH_MU = 0.1
 #: The mouth's inside starts this many mouth widths behind the stomion (the lips' inner surfaces
 #: in front of it move with the lips).
 DEPTH = 0.25
+#: The mouth's inside moves with the jaw up to the first height (mouth widths above the stomion)
+#: and not above the second (on the Face Cap rig, the inside's jaw_open motion is the jaw's
+#: rotation up to 0.15 mouth widths above the stomion and nothing above it).
+JAW_ROOF = (0.1, 0.2)
 
 
 @dataclass
@@ -207,9 +211,17 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
     inside = mouth_inside(head, head_faces, head_landmarks)
     jaw = chin_jaw(head, basis, head_landmarks, names, inside)
     if inside.any() and jaw is not None:
-        lower = inside & ((side < 0) if side is not None else (head[:, 1] < head[head_landmarks["cheilion_l"], 1]))
-        basis[:, inside] = 0.0
-        basis[:, lower] = jaw_columns(jaw, names, head[lower])
+        # No inside vertex lies on a lip (lip_sides reads 0 there), so the side cannot split it:
+        # its height can. The floor and lower walls ride on the mandible; the roof stays.
+        # An inside vertex placed on the speaker's own mouth inside (a speaker that kept it: a
+        # phantom) keeps that place's motion; one placed elsewhere (a speaker whose inside the
+        # organs replaced: its place is on the lips' or cheeks' skin) takes the jaw's.
+        speaker_inside = mouth_inside(face_s, faces_s, speaker.landmarks)
+        unmatched = inside & ~speaker_inside[faces_s[tri]].any(axis=1)
+        carried = inside_jaw_weight(head, head_landmarks) * unmatched
+        basis[:, unmatched] = 0.0
+        moving = carried > 0
+        basis[:, moving] = jaw_columns(jaw, names, head[moving]) * carried[moving][None, :, None]
     basis = _smoothed(head, head_faces, basis)
     mean = head - np.einsum("p,pvc->vc", neutral_alpha, basis)
     summary = {"registration": reg.summary(), "places_on_speaker_mm": {"mean": float(dist.mean()),
@@ -218,9 +230,26 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
                "anatomy_scale": {"lateral": float(factors[0]), "vertical": float(factors[1]),
                                  "forward": float(factors[2]), **anatomy},
                "neutral_alpha": neutral_alpha.tolist(), "levels": levels, "mouth_inside_vertices": int(inside.sum()),
+               "mouth_inside_on_the_jaw": int(unmatched.sum()) if inside.any() and jaw is not None else 0,
                "smoothing_mu": SMOOTH_MU, "jaw": None if jaw is None else jaw.to_dict(), **lips}
     return Transfer(mean=mean, basis=basis, triangles=tri, barycentric=bary, scale=factors, rotation=rotation,
                     registration=reg, jaw=jaw, summary=summary)
+
+
+def inside_jaw_weight(vertices, landmarks):
+    """(V,) float64 in [0, 1]: how much of the jaw's motion each point of the mouth's inside takes,
+    1 up to ``JAW_ROOF[0]`` mouth widths above the stomion, fading to 0 at ``JAW_ROOF[1]`` (the
+    roof, the palate behind the upper teeth, is fixed to the skull); zeros without the mouth's
+    landmarks."""
+    from conformation.organs.fitting import OrganFitError, mouth_of
+
+    v = np.asarray(vertices, dtype=np.float64)
+    try:
+        mouth = mouth_of(v, landmarks)
+    except OrganFitError:
+        return np.zeros(len(v))
+    height = (v[:, 1] - mouth.stomion[1]) / mouth.width
+    return np.clip((JAW_ROOF[1] - height) / (JAW_ROOF[1] - JAW_ROOF[0]), 0.0, 1.0)
 
 
 def chin_jaw(head, basis, landmarks, names, inside):

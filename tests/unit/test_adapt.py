@@ -53,8 +53,9 @@ def test_a_speaker_adapted_onto_its_own_head_moves_as_it_does(onto_itself):
 def test_another_seed_s_head_follows_its_own_articulation(onto_another):
     r = onto_another
     m = r["moving"]
-    # Measured 0.26 / 1.05 mm against a still head's 1.66 / 9.5 (benchmarks/adapt.py).
-    assert m["adapted"]["mean_mm"] < 0.35 and m["adapted"]["p95_mm"] < 1.4
+    # Measured 0.20 / 0.85 mm against a still head's 1.66 / 9.5 (benchmarks/adapt.py); 0.26 / 1.05
+    # while the head's inside, which the phantom speaker has too, was held still.
+    assert m["adapted"]["mean_mm"] < 0.23 and m["adapted"]["p95_mm"] < 0.95
     assert m["adapted"]["mean_mm"] < 0.25 * m["still"]["mean_mm"]
     assert m["per_parameter"]["jaw_open"] < 0.9
 
@@ -142,3 +143,16 @@ def test_bad_heads_are_one_line_errors(tmp_path, capsys):
     assert main(["adapt", str(head), str(cloud), "--landmarks", str(marks), "-o", str(tmp_path / "x.cpkg")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and not (tmp_path / "x.cpkg").exists()
+
+
+def test_the_mouth_s_inside_rides_on_the_jaw_below_its_roof():
+    from conformation.adapt.transfer import JAW_ROOF, inside_jaw_weight
+
+    # A mouth 50 mm wide, stomion at the origin: points at heights 0, 7.5 mm (between the two
+    # roof heights, halfway) and 15 mm (above the roof).
+    landmarks = {"cheilion_l": 0, "cheilion_r": 1, "stomion_upper": 2, "stomion_lower": 3}
+    mid = 0.5 * (JAW_ROOF[0] + JAW_ROOF[1]) * 50.0
+    points = np.array([[25.0, 0, 0], [-25.0, 0, 0], [0, 0.5, 0], [0, -0.5, 0], [0, -20, -15], [0, mid, -15],
+                       [0, 15.0, -15]])
+    w = inside_jaw_weight(points, landmarks)
+    np.testing.assert_allclose(w[4:], [1.0, 0.5, 0.0], atol=0.02)
