@@ -213,10 +213,13 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
     if inside.any() and jaw is not None:
         # No inside vertex lies on a lip (lip_sides reads 0 there), so the side cannot split it:
         # its height can. The floor and lower walls ride on the mandible; the roof stays.
-        # An inside vertex placed on the speaker's own mouth inside (a speaker that kept it: a
-        # phantom) keeps that place's motion; one placed elsewhere (a speaker whose inside the
-        # organs replaced: its place is on the lips' or cheeks' skin) takes the jaw's.
+        # An inside vertex placed on the speaker's own mouth inside keeps that place's motion
+        # where the speaker's inside motion is its own (a phantom's); where it was only
+        # interpolated (fleshpoints, none of them in the mouth) or the place is elsewhere (on the
+        # lips' or cheeks' skin), the vertex takes the jaw's.
         speaker_inside = mouth_inside(face_s, faces_s, speaker.landmarks)
+        if not _inside_measured(speaker, faces_s, speaker_inside):
+            speaker_inside[:] = False
         unmatched = inside & ~speaker_inside[faces_s[tri]].any(axis=1)
         carried = inside_jaw_weight(head, head_landmarks) * unmatched
         basis[:, unmatched] = 0.0
@@ -234,6 +237,17 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
                "smoothing_mu": SMOOTH_MU, "jaw": None if jaw is None else jaw.to_dict(), **lips}
     return Transfer(mean=mean, basis=basis, triangles=tri, barycentric=bary, scale=factors, rotation=rotation,
                     registration=reg, jaw=jaw, summary=summary)
+
+
+def _inside_measured(speaker, faces, inside):
+    """Whether the speaker's motion of its mouth's inside (``inside``, (V,) bool) is its own: a
+    speaker without fleshpoints has it everywhere (its columns are its articulation); one built
+    from fleshpoints only where a fleshpoint lies (``name -> [triangle, b0, b1, b2]``)."""
+    points = getattr(speaker, "fleshpoints", None) or {}
+    if not points:
+        return True
+    triangles = np.array([int(p[0]) for p in points.values()])
+    return bool(inside[np.asarray(faces)[triangles]].any())
 
 
 def inside_jaw_weight(vertices, landmarks):

@@ -156,3 +156,23 @@ def test_the_mouth_s_inside_rides_on_the_jaw_below_its_roof():
                        [0, 15.0, -15]])
     w = inside_jaw_weight(points, landmarks)
     np.testing.assert_allclose(w[4:], [1.0, 0.5, 0.0], atol=0.02)
+
+
+def test_a_fleshpoint_speaker_s_unmeasured_inside_gives_way_to_the_jaw(onto_another):
+    # Fleshpoints only on the forehead: the speaker's inside motion is interpolated, not measured,
+    # so every inside vertex of the head takes the jaw's motion; a phantom speaker (no
+    # fleshpoints, its whole surface its own articulation) keeps its inside's motion.
+    from dataclasses import replace
+
+    from conformation.adapt.evaluation import phantom_head
+    from conformation.adapt.transfer import transfer_articulation
+    from conformation.phantom.head import make_phantom, phantom_package
+
+    speaker = phantom_package(0, texture_size=16, organs=False)
+    head = phantom_head(make_phantom(3, texture_size=16))
+    top = int(np.argmax(np.asarray(speaker.mean)[np.asarray(speaker.faces)].mean(axis=1)[:, 1]))
+    measured = replace(speaker, fleshpoints={"forehead": [top, 1 / 3, 1 / 3, 1 / 3]})
+    t = transfer_articulation(measured, head.vertices, head.faces, head.landmarks).summary
+    plain = onto_another["result"].summary["transfer"]
+    assert t["mouth_inside_vertices"] > 0 and t["mouth_inside_on_the_jaw"] == t["mouth_inside_vertices"]
+    assert plain["mouth_inside_on_the_jaw"] < 0.5 * plain["mouth_inside_vertices"]
