@@ -44,6 +44,8 @@ SMOOTH_MU = 0.1
 #: The mouth's inside starts this many mouth widths behind the stomion (the lips' inner surfaces
 #: in front of it move with the lips).
 DEPTH = 0.25
+#: Lip sides are kept within this many mouth widths of the inner lip contour.
+LIP_REACH = 0.12
 #: The mouth's inside moves with the jaw up to the first height (mouth widths above the stomion)
 #: and not above the second (on the Face Cap rig, the inside's jaw_open motion is the jaw's
 #: rotation up to 0.15 mouth widths above the stomion and nothing above it).
@@ -119,12 +121,19 @@ def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmar
     speaker_side = lip_sides(speaker_face, speaker_faces, speaker_contour)
     face_side = speaker_side[np.asarray(speaker_faces)]
     moved = 0
+    # On the lips only: a vertex farther than LIP_REACH mouth widths from the inner lip contour
+    # keeps its place (the sides split the whole head in two; a chin vertex's nearest "lower"
+    # triangle on the speaker is no better than its lattice place, and often worse).
+    width = np.linalg.norm(reg.vertices[head_landmarks["cheilion_l"]] - reg.vertices[head_landmarks["cheilion_r"]])
+    contour = reg.vertices[np.concatenate([head_contour.upper, head_contour.lower])]
+    from scipy.spatial import cKDTree
+
+    near = cKDTree(contour).query(reg.vertices)[0] < LIP_REACH * width
     for side in (1, -1):
-        # Near the mouth only: a vertex farther than the mouth's width from it keeps its place.
-        width = np.linalg.norm(reg.vertices[head_landmarks["cheilion_l"]] - reg.vertices[head_landmarks["cheilion_r"]])
-        centre = 0.5 * (reg.vertices[head_landmarks["cheilion_l"]] + reg.vertices[head_landmarks["cheilion_r"]])
-        near = np.linalg.norm(reg.vertices - centre, axis=1) < width
-        mine = np.flatnonzero((head_side == side) & near)
+        # Only a vertex placed on the other lip moves; the others keep their places (the
+        # lattice's), which a search among one lip's triangles only would pull off the lip's edge.
+        wrong = (face_side[tri] == -side).any(axis=1)
+        mine = np.flatnonzero((head_side == side) & near & wrong)
         allowed = np.flatnonzero((face_side == side).all(axis=1))
         if len(mine) == 0 or len(allowed) == 0:
             continue

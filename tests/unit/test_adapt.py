@@ -53,11 +53,11 @@ def test_a_speaker_adapted_onto_its_own_head_moves_as_it_does(onto_itself):
 def test_another_seed_s_head_follows_its_own_articulation(onto_another):
     r = onto_another
     m = r["moving"]
-    # Measured 0.20 / 0.85 mm against a still head's 1.66 / 9.5 (benchmarks/adapt.py); 0.26 / 1.05
-    # while the head's inside, which the phantom speaker has too, was held still.
-    assert m["adapted"]["mean_mm"] < 0.23 and m["adapted"]["p95_mm"] < 0.95
+    # Measured 0.17 / 0.75 mm against a still head's 1.66 / 9.5 (benchmarks/adapt.py); 0.26 / 1.05
+    # with the head's inside held still and lip sides over the whole lower face.
+    assert m["adapted"]["mean_mm"] < 0.2 and m["adapted"]["p95_mm"] < 0.85
     assert m["adapted"]["mean_mm"] < 0.25 * m["still"]["mean_mm"]
-    assert m["per_parameter"]["jaw_open"] < 0.9
+    assert m["per_parameter"]["jaw_open"] < 0.6
 
 
 def test_the_package_is_the_head_and_keeps_the_speaker_s_parameters(onto_another):
