@@ -6,8 +6,9 @@ neutral pose) and a head (vertices in mm, faces, landmarks) and gives the head i
 1. the head is registered onto the speaker's *neutral* face (the pose a head at rest shows; the
    mean face of a session has the mouth half open): :func:`conformation.registration.register`,
    landmark similarity then the matcher's lattice, then each head vertex's place on the speaker;
-2. near the mouth the place is looked for on the same lip only: both meshes' lips are told apart
-   by :func:`conformation.speaker.lips.lip_sides` (geodesic side of the inner lip contour), so an
+2. on the lips (within ``LIP_REACH`` mouth widths of the inner lip contour) a vertex placed on
+   the speaker's other lip is placed again on its own: both meshes' lips are told apart by
+   :func:`conformation.speaker.lips.lip_sides` (geodesic side of the inner lip contour), so an
    upper-lip vertex never takes the lower lip's motion, and the slit opens on the head;
 3. each column of A is read at the places (a displacement field on the head, as local and smooth
    as the speaker's own, which its frame deformer made so), turned from the speaker's frame into
@@ -15,9 +16,11 @@ neutral pose) and a head (vertices in mm, faces, landmarks) and gives the head i
    method normalises by: lateral motion by the ratio of mouth widths (FAPU MW), vertical and
    forward motion by the ratio of mouth-nose separations (FAPU MNS);
 4. the head's own mouth inside (the vertices behind its lips, which no place on the speaker's
-   outer face stands for: the speaker's own mouth inside was replaced by organs) moves with the
-   jaw below the slit (the rotation the transferred chin shows, fitted as the organ builder fits
-   a jaw) and stays above it; then the columns are smoothed over the head's surface (a bending
+   outer face stands for where the speaker's own inside motion was interpolated from
+   fleshpoints, or replaced by organs) moves with the jaw (the rotation the transferred chin
+   shows, fitted as the organ builder fits a jaw) up to its roof (``JAW_ROOF``); an inside placed
+   on a speaker's own, measured inside (a phantom's) keeps that motion; then the columns are
+   smoothed over the head's surface (a bending
    energy, :class:`conformation.registration.FrameDeformer`), so the lips' and the inside's
    motions meet without a seam;
 5. the head's own vertices are its neutral face: ``M = head - A alpha_neutral``, so the package at
@@ -47,8 +50,8 @@ DEPTH = 0.25
 #: Lip sides are kept within this many mouth widths of the inner lip contour.
 LIP_REACH = 0.12
 #: The mouth's inside moves with the jaw up to the first height (mouth widths above the stomion)
-#: and not above the second (on the Face Cap rig, the inside's jaw_open motion is the jaw's
-#: rotation up to 0.15 mouth widths above the stomion and nothing above it).
+#: and not above the second: about where the upper teeth's roots and the palate begin (chosen by
+#: looking at the Face Cap rig, whose inside follows the jaw up to 0.15 and not above it).
 JAW_ROOF = (0.1, 0.2)
 
 
@@ -110,6 +113,8 @@ def anatomy_scale(speaker_face, speaker_faces, speaker_landmarks, head, head_fac
 def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmarks, speaker_landmarks):
     """Places of the registered head on the speaker, each lip's vertices on the same lip; and the
     head's lip side per vertex (+1 upper, -1 lower, 0 neither; None without a lip contour)."""
+    from scipy.spatial import cKDTree
+
     from conformation.speaker.lips import generic_lip_contour, lip_sides
 
     tri, bary, dist = reg.triangles.copy(), reg.barycentric.copy(), reg.residual.copy()
@@ -126,8 +131,6 @@ def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmar
     # triangle on the speaker is no better than its lattice place, and often worse).
     width = np.linalg.norm(reg.vertices[head_landmarks["cheilion_l"]] - reg.vertices[head_landmarks["cheilion_r"]])
     contour = reg.vertices[np.concatenate([head_contour.upper, head_contour.lower])]
-    from scipy.spatial import cKDTree
-
     near = cKDTree(contour).query(reg.vertices)[0] < LIP_REACH * width
     for side in (1, -1):
         # Only a vertex placed on the other lip moves; the others keep their places (the

@@ -194,8 +194,10 @@ def test_the_speaker_adapted_onto_the_face_cap_rig_follows_its_recorded_motion(b
     words = line.replace("(", " ").replace(")", " ").replace("/", " ").replace(",", " ").split()
     numbers = [float(w) for w in words if w.replace(".", "", 1).isdigit()]
     head_mm, mouth_mm, still_head, still_mouth = numbers[0], numbers[1], numbers[-2], numbers[-1]
-    # Measured 3.85 / 5.31 mm against the still face's 5.5 / 7.0 (benchmarks/adapt.py; the goal,
-    # 1.2 / 2.0, is not reached: the rig's eyes, brows and cheeks move by ARKit shapes the
-    # five-parameter speaker has no parameter for).
-    assert head_mm < 4.3 and mouth_mm < 5.8, line
+    # Measured 3.19 / 4.36 mm against the still face's 5.1 / 6.1 (benchmarks/adapt.py; 3.90 / 5.39
+    # while the rig's mouth inside was held still). The goal, 1.2 / 2.0, is not reached: the best
+    # linear map from alpha with the rig at rest as the neutral reaches 2.05 / 2.92 (the rig at
+    # rest is not the performer's neutral face), and the rig's jaw swings back more than the
+    # performer's chin does.
+    assert head_mm < 3.5 and mouth_mm < 4.8, line
     assert head_mm < 0.8 * still_head and mouth_mm < 0.85 * still_mouth, line
