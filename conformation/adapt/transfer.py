@@ -6,8 +6,9 @@ neutral pose) and a head (vertices in mm, faces, landmarks) and gives the head i
 1. the head is registered onto the speaker's *neutral* face (the pose a head at rest shows; the
    mean face of a session has the mouth half open): :func:`conformation.registration.register`,
    landmark similarity then the matcher's lattice, then each head vertex's place on the speaker;
-2. near the mouth the place is looked for on the same lip only: both meshes' lips are told apart
-   by :func:`conformation.speaker.lips.lip_sides` (geodesic side of the inner lip contour), so an
+2. on the lips (within ``LIP_REACH`` mouth widths of the inner lip contour) a vertex placed on
+   the speaker's other lip is placed again on its own: both meshes' lips are told apart by
+   :func:`conformation.speaker.lips.lip_sides` (geodesic side of the inner lip contour), so an
    upper-lip vertex never takes the lower lip's motion, and the slit opens on the head;
 3. each column of A is read at the places (a displacement field on the head, as local and smooth
    as the speaker's own, which its frame deformer made so), turned from the speaker's frame into
@@ -15,9 +16,11 @@ neutral pose) and a head (vertices in mm, faces, landmarks) and gives the head i
    method normalises by: lateral motion by the ratio of mouth widths (FAPU MW), vertical and
    forward motion by the ratio of mouth-nose separations (FAPU MNS);
 4. the head's own mouth inside (the vertices behind its lips, which no place on the speaker's
-   outer face stands for: the speaker's own mouth inside was replaced by organs) moves with the
-   jaw below the slit (the rotation the transferred chin shows, fitted as the organ builder fits
-   a jaw) and stays above it; then the columns are smoothed over the head's surface (a bending
+   outer face stands for where the speaker's own inside motion was interpolated from
+   fleshpoints, or replaced by organs) moves with the jaw (the rotation the transferred chin
+   shows, fitted as the organ builder fits a jaw) up to its roof (``JAW_ROOF``); an inside placed
+   on a speaker's own, measured inside (a phantom's) keeps that motion; then the columns are
+   smoothed over the head's surface (a bending
    energy, :class:`conformation.registration.FrameDeformer`), so the lips' and the inside's
    motions meet without a seam;
 5. the head's own vertices are its neutral face: ``M = head - A alpha_neutral``, so the package at
@@ -32,7 +35,7 @@ import numpy as np
 
 from conformation.registration import FrameDeformer, locate, place, register, vertex_locations
 
-__all__ = ["Transfer", "anatomy_scale", "chin_jaw", "copied_columns", "jaw_columns", "mouth_inside", "transfer_articulation"]
+__all__ = ["Transfer", "anatomy_scale", "chin_jaw", "copied_columns", "inside_jaw_weight", "jaw_columns", "mouth_inside", "transfer_articulation"]
 
 #: A head more than this many times larger or smaller than the speaker (mm) is a unit mistake.
 MAX_SIZE_RATIO = 2.5
@@ -44,6 +47,12 @@ SMOOTH_MU = 0.1
 #: The mouth's inside starts this many mouth widths behind the stomion (the lips' inner surfaces
 #: in front of it move with the lips).
 DEPTH = 0.25
+#: Lip sides are kept within this many mouth widths of the inner lip contour.
+LIP_REACH = 0.12
+#: The mouth's inside moves with the jaw up to the first height (mouth widths above the stomion)
+#: and not above the second: about where the upper teeth's roots and the palate begin (chosen by
+#: looking at the Face Cap rig, whose inside follows the jaw up to 0.15 and not above it).
+JAW_ROOF = (0.1, 0.2)
 
 
 @dataclass
@@ -104,6 +113,8 @@ def anatomy_scale(speaker_face, speaker_faces, speaker_landmarks, head, head_fac
 def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmarks, speaker_landmarks):
     """Places of the registered head on the speaker, each lip's vertices on the same lip; and the
     head's lip side per vertex (+1 upper, -1 lower, 0 neither; None without a lip contour)."""
+    from scipy.spatial import cKDTree
+
     from conformation.speaker.lips import generic_lip_contour, lip_sides
 
     tri, bary, dist = reg.triangles.copy(), reg.barycentric.copy(), reg.residual.copy()
@@ -115,12 +126,17 @@ def _lip_aware_places(reg, head_faces, speaker_face, speaker_faces, head_landmar
     speaker_side = lip_sides(speaker_face, speaker_faces, speaker_contour)
     face_side = speaker_side[np.asarray(speaker_faces)]
     moved = 0
+    # On the lips only: a vertex farther than LIP_REACH mouth widths from the inner lip contour
+    # keeps its place (the sides split the whole head in two; a chin vertex's nearest "lower"
+    # triangle on the speaker is no better than its lattice place, and often worse).
+    width = np.linalg.norm(reg.vertices[head_landmarks["cheilion_l"]] - reg.vertices[head_landmarks["cheilion_r"]])
+    contour = reg.vertices[np.concatenate([head_contour.upper, head_contour.lower])]
+    near = cKDTree(contour).query(reg.vertices)[0] < LIP_REACH * width
     for side in (1, -1):
-        # Near the mouth only: a vertex farther than the mouth's width from it keeps its place.
-        width = np.linalg.norm(reg.vertices[head_landmarks["cheilion_l"]] - reg.vertices[head_landmarks["cheilion_r"]])
-        centre = 0.5 * (reg.vertices[head_landmarks["cheilion_l"]] + reg.vertices[head_landmarks["cheilion_r"]])
-        near = np.linalg.norm(reg.vertices - centre, axis=1) < width
-        mine = np.flatnonzero((head_side == side) & near)
+        # Only a vertex placed on the other lip moves; the others keep their places (the
+        # lattice's), which a search among one lip's triangles only would pull off the lip's edge.
+        wrong = (face_side[tri] == -side).any(axis=1)
+        mine = np.flatnonzero((head_side == side) & near & wrong)
         allowed = np.flatnonzero((face_side == side).all(axis=1))
         if len(mine) == 0 or len(allowed) == 0:
             continue
@@ -207,9 +223,20 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
     inside = mouth_inside(head, head_faces, head_landmarks)
     jaw = chin_jaw(head, basis, head_landmarks, names, inside)
     if inside.any() and jaw is not None:
-        lower = inside & ((side < 0) if side is not None else (head[:, 1] < head[head_landmarks["cheilion_l"], 1]))
-        basis[:, inside] = 0.0
-        basis[:, lower] = jaw_columns(jaw, names, head[lower])
+        # No inside vertex lies on a lip (lip_sides reads 0 there), so the side cannot split it:
+        # its height can. The floor and lower walls ride on the mandible; the roof stays.
+        # An inside vertex placed on the speaker's own mouth inside keeps that place's motion
+        # where the speaker's inside motion is its own (a phantom's); where it was only
+        # interpolated (fleshpoints, none of them in the mouth) or the place is elsewhere (on the
+        # lips' or cheeks' skin), the vertex takes the jaw's.
+        speaker_inside = mouth_inside(face_s, faces_s, speaker.landmarks)
+        if not _inside_measured(speaker, faces_s, speaker_inside):
+            speaker_inside[:] = False
+        unmatched = inside & ~speaker_inside[faces_s[tri]].any(axis=1)
+        carried = inside_jaw_weight(head, head_landmarks) * unmatched
+        basis[:, unmatched] = 0.0
+        moving = carried > 0
+        basis[:, moving] = jaw_columns(jaw, names, head[moving]) * carried[moving][None, :, None]
     basis = _smoothed(head, head_faces, basis)
     mean = head - np.einsum("p,pvc->vc", neutral_alpha, basis)
     summary = {"registration": reg.summary(), "places_on_speaker_mm": {"mean": float(dist.mean()),
@@ -218,9 +245,37 @@ def transfer_articulation(speaker, head, head_faces, head_landmarks, *, neutral_
                "anatomy_scale": {"lateral": float(factors[0]), "vertical": float(factors[1]),
                                  "forward": float(factors[2]), **anatomy},
                "neutral_alpha": neutral_alpha.tolist(), "levels": levels, "mouth_inside_vertices": int(inside.sum()),
+               "mouth_inside_on_the_jaw": int(unmatched.sum()) if inside.any() and jaw is not None else 0,
                "smoothing_mu": SMOOTH_MU, "jaw": None if jaw is None else jaw.to_dict(), **lips}
     return Transfer(mean=mean, basis=basis, triangles=tri, barycentric=bary, scale=factors, rotation=rotation,
                     registration=reg, jaw=jaw, summary=summary)
+
+
+def _inside_measured(speaker, faces, inside):
+    """Whether the speaker's motion of its mouth's inside (``inside``, (V,) bool) is its own: a
+    speaker without fleshpoints has it everywhere (its columns are its articulation); one built
+    from fleshpoints only where a fleshpoint lies (``name -> [triangle, b0, b1, b2]``)."""
+    points = getattr(speaker, "fleshpoints", None) or {}
+    if not points:
+        return True
+    triangles = np.array([int(p[0]) for p in points.values()])
+    return bool(inside[np.asarray(faces)[triangles]].any())
+
+
+def inside_jaw_weight(vertices, landmarks):
+    """(V,) float64 in [0, 1]: how much of the jaw's motion each point of the mouth's inside takes,
+    1 up to ``JAW_ROOF[0]`` mouth widths above the stomion, fading to 0 at ``JAW_ROOF[1]`` (the
+    roof, the palate behind the upper teeth, is fixed to the skull); zeros without the mouth's
+    landmarks."""
+    from conformation.organs.fitting import OrganFitError, mouth_of
+
+    v = np.asarray(vertices, dtype=np.float64)
+    try:
+        mouth = mouth_of(v, landmarks)
+    except OrganFitError:
+        return np.zeros(len(v))
+    height = (v[:, 1] - mouth.stomion[1]) / mouth.width
+    return np.clip((JAW_ROOF[1] - height) / (JAW_ROOF[1] - JAW_ROOF[0]), 0.0, 1.0)
 
 
 def chin_jaw(head, basis, landmarks, names, inside):

@@ -53,10 +53,11 @@ def test_a_speaker_adapted_onto_its_own_head_moves_as_it_does(onto_itself):
 def test_another_seed_s_head_follows_its_own_articulation(onto_another):
     r = onto_another
     m = r["moving"]
-    # Measured 0.26 / 1.05 mm against a still head's 1.66 / 9.5 (benchmarks/adapt.py).
-    assert m["adapted"]["mean_mm"] < 0.35 and m["adapted"]["p95_mm"] < 1.4
+    # Measured 0.17 / 0.75 mm against a still head's 1.66 / 9.5 (benchmarks/adapt.py); 0.26 / 1.05
+    # with the head's inside held still and lip sides over the whole lower face.
+    assert m["adapted"]["mean_mm"] < 0.2 and m["adapted"]["p95_mm"] < 0.85
     assert m["adapted"]["mean_mm"] < 0.25 * m["still"]["mean_mm"]
-    assert m["per_parameter"]["jaw_open"] < 0.9
+    assert m["per_parameter"]["jaw_open"] < 0.6
 
 
 def test_the_package_is_the_head_and_keeps_the_speaker_s_parameters(onto_another):
@@ -142,3 +143,36 @@ def test_bad_heads_are_one_line_errors(tmp_path, capsys):
     assert main(["adapt", str(head), str(cloud), "--landmarks", str(marks), "-o", str(tmp_path / "x.cpkg")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and not (tmp_path / "x.cpkg").exists()
+
+
+def test_the_mouth_s_inside_rides_on_the_jaw_below_its_roof():
+    from conformation.adapt.transfer import JAW_ROOF, inside_jaw_weight
+
+    # A mouth 50 mm wide, stomion at the origin: points at heights 0, 7.5 mm (between the two
+    # roof heights, halfway) and 15 mm (above the roof).
+    landmarks = {"cheilion_l": 0, "cheilion_r": 1, "stomion_upper": 2, "stomion_lower": 3}
+    mid = 0.5 * (JAW_ROOF[0] + JAW_ROOF[1]) * 50.0
+    points = np.array([[25.0, 0, 0], [-25.0, 0, 0], [0, 0.5, 0], [0, -0.5, 0], [0, -20, -15], [0, mid, -15],
+                       [0, 15.0, -15]])
+    w = inside_jaw_weight(points, landmarks)
+    np.testing.assert_allclose(w[4:], [1.0, 0.5, 0.0], atol=0.02)
+
+
+def test_a_fleshpoint_speaker_s_unmeasured_inside_gives_way_to_the_jaw(onto_another):
+    # Fleshpoints only on the forehead: the speaker's inside motion is interpolated, not measured,
+    # so every inside vertex of the head takes the jaw's motion; a phantom speaker (no
+    # fleshpoints, its whole surface its own articulation) keeps its inside's motion.
+    from dataclasses import replace
+
+    from conformation.adapt.evaluation import phantom_head
+    from conformation.adapt.transfer import transfer_articulation
+    from conformation.phantom.head import make_phantom, phantom_package
+
+    speaker = phantom_package(0, texture_size=16, organs=False)
+    head = phantom_head(make_phantom(3, texture_size=16))
+    top = int(np.argmax(np.asarray(speaker.mean)[np.asarray(speaker.faces)].mean(axis=1)[:, 1]))
+    measured = replace(speaker, fleshpoints={"forehead": [top, 1 / 3, 1 / 3, 1 / 3]})
+    t = transfer_articulation(measured, head.vertices, head.faces, head.landmarks).summary
+    plain = onto_another["result"].summary["transfer"]
+    assert t["mouth_inside_vertices"] > 0 and t["mouth_inside_on_the_jaw"] == t["mouth_inside_vertices"]
+    assert plain["mouth_inside_on_the_jaw"] < 0.5 * plain["mouth_inside_vertices"]
