@@ -3,7 +3,7 @@
 Each organ is a mesh of its own (POSITION and NORMAL in metres, TEXCOORD_0 where it is
 textured) with its own material (its colour as ``baseColorFactor``, or its texture). A rigid
 organ's node carries its model matrix as translation and rotation, ``x' = R x + t`` with
-``R, t`` from :func:`runtime.geometry.organs.rigid_transform` (glTF's ``T * R`` of a node, no scale): at
+``R, t`` from :func:`runtime.organs.rigid_transform` (glTF's ``T * R`` of a node, no scale): at
 rest the matrix of alpha = 0, and with a track one rotation and one translation sample per
 track time, so the lower teeth's node turns and advances with jaw_open and jaw_advance. A
 linear organ carries one morph target per parameter, as the face does, animated by the same
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from runtime.geometry.model import vertex_normals
-from runtime.geometry.organs import rigid_transform, step_indices
+from runtime.organs import rigid_transform, step_indices
 from runtime.package import LinearMotion
 
 __all__ = ["add_organ_animation", "add_organ_nodes", "matrix_quaternion"]
@@ -70,7 +70,7 @@ def _trs(matrix):
 def rigid_motion_extras(motion, names):
     """A rigid organ's motion as JSON for a glTF node's ``extras`` (metres), so a client that sets
     the morph weights itself (the live viewer) can move the node as
-    :func:`runtime.geometry.organs.rigid_transform` does.
+    :func:`runtime.organs.rigid_transform` does.
 
     ``{"pivot": [x, y, z], "steps": [{"weight": k, "axis": [x, y, z], "degreesPerSd": d,
     "translationPerSd": [x, y, z], "range": [lo, hi] or null}, ...]}``: ``k`` indexes the morph

@@ -11,7 +11,7 @@ Beside them, the eye channels of :data:`EYE_CHANNELS`: ``blink`` (0 open .. 1 cl
 upper lids), ``gaze_yaw`` and ``gaze_pitch`` (degrees, both eyeballs; positive yaw: the eyes turn
 toward the subject's left, as ``head_yaw``; positive pitch: they look down, as ``head_pitch``).
 They move a speaker's eye organs (rigid organs whose motion steps name these channels, see
-:func:`runtime.geometry.organs.rigid_transform`); :func:`eye_channels` says which a package
+:func:`runtime.organs.rigid_transform`); :func:`eye_channels` says which a package
 follows, and a speaker without eyes ignores them with one note, as for a parameter it lacks.
 
 Every reader (tracks, ``.fap`` streams, the live stream), the player, the renderer, the CLI and

@@ -39,7 +39,7 @@ from conformation.organs.jaw import JawEstimate, jaw_motion
 from conformation.organs.meshes import Mesh
 from conformation.organs.shading import shaded
 from conformation.organs.soft import cavity, cavity_jaw_weights, tongue
-from runtime.geometry.organs import rigid_transform
+from runtime.organs import rigid_transform
 from runtime.package import LinearMotion, Organ, RigidMotion
 
 __all__ = ["COLOURS", "FaceModel", "OrganBuild", "axis_against_tragions", "build_organs", "organs_for_build",

@@ -311,7 +311,7 @@ class FaceSweep:
         -------
         Clearance
         """
-        from runtime.geometry.organs import organ_vertices
+        from runtime.organs import organ_vertices
 
         best = {o.name: np.inf for o in organs}
         worst = (np.inf, np.zeros(self.alphas.shape[1]), organs[0].name)

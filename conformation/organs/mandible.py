@@ -30,7 +30,7 @@ import numpy as np
 
 from conformation.organs.fitting import OrganFitError, incisor_depth, mouth_of
 from conformation.organs.jaw import JawEstimate
-from runtime.geometry.organs import rotation_matrix
+from runtime.organs import rotation_matrix
 
 __all__ = ["CONDYLE_BELOW_MM", "CONDYLE_FORWARD_MM", "WITNESSES", "condyles_from_tragions", "jaw_from_face"]
 

@@ -2,7 +2,7 @@
 
 Every eye part is a rigid organ (:class:`runtime.package.RigidMotion`) whose steps follow the eye
 channels (:data:`runtime.pose.EYE_CHANNELS`), so the organ machinery moves them as it moves the
-jaw's organs, in numpy (:func:`runtime.geometry.organs.rigid_transform`), on the GPU and in glTF:
+jaw's organs, in numpy (:func:`runtime.organs.rigid_transform`), on the GPU and in glTF:
 
 - ``eye_l`` / ``eye_r``: a sphere of :data:`EYE_RADIUS` mm whose front stands
   :data:`PROTRUSION` mm out of the skin at the painted eye's centre, so the skin hides all but

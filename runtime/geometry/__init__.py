@@ -2,5 +2,6 @@
 
 - :mod:`runtime.geometry.model`: ``articulate(M, A, alpha)``, vertex normals, texture weights.
 - :mod:`runtime.geometry.normals`: exact normals of the articulated surface.
-- :mod:`runtime.geometry.organs`: the speech organs' vertices at alpha, ``rigid_transform``.
+
+The speech organs' numpy reference is its own room, :mod:`runtime.organs`.
 """

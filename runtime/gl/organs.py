@@ -3,7 +3,7 @@
 One :class:`OrganDrawable` per organ of the package (:class:`runtime.package.Organ`), depth-tested
 against the head and each other, each with its own material (a colour, or its texture sampled
 once per fragment). A rigid organ's vertices stay on the GPU as uploaded; per frame only its
-model matrix changes, ``head_pose @ T(alpha)`` with ``T`` from :func:`runtime.geometry.organs.rigid_transform`
+model matrix changes, ``head_pose @ T(alpha)`` with ``T`` from :func:`runtime.organs.rigid_transform`
 (a few trigonometric calls on the CPU), so the frame's cost barely changes. A linear organ is
 articulated as the head is, by its own :class:`runtime.gl.articulation.ArticulationPass`
 (positions and exact normals, skipped when alpha did not change). Back faces are always culled:
@@ -27,7 +27,7 @@ from runtime.gl.inputs import RendererError
 from runtime.gl.objects import GLObjects
 from runtime.gl.surface import set_raster_state, surface_content, surface_program
 from runtime.geometry.model import vertex_normals
-from runtime.geometry.organs import rigid_transform, step_indices
+from runtime.organs import rigid_transform, step_indices
 from runtime.package.records import LinearMotion, RigidMotion
 
 __all__ = ["INNER_LIP_FDP", "MOUTH_LANDMARKS", "OrganDrawable", "OrganSet", "check_organ", "merged_by_motion"]

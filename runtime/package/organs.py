@@ -13,7 +13,7 @@ Each organ is one manifest entry naming its arrays (``organ_<name>_vertices`` an
                or {"type": "linear", "basis": "organ_tongue_basis"}   (P, V, 3) float32}
 
 Rigid steps name package parameters, at most once each and in the package's parameter order
-(the order their rotations compose in, see :func:`runtime.geometry.organs.rigid_transform`), then
+(the order their rotations compose in, see :func:`runtime.organs.rigid_transform`), then
 (format 1.3) the channels they follow, each at most once (:data:`runtime.pose.EYE_CHANNELS`:
 eyeballs turned by ``gaze_pitch`` and ``gaze_yaw`` in degrees, lids closed by ``blink``, whose
 ``degrees_per_sd`` is then degrees per unit of the channel); axes are

@@ -129,7 +129,7 @@ class RigidMotion:
 
     ``x(alpha) = pivot + R_n(a_n) ... R_1(a_1) (x - pivot) + sum_k a_k t_k``, with the steps in
     the package's parameter order (the first step's rotation applied first) and ``a_k`` the
-    step's parameter clamped to its range (:func:`runtime.geometry.organs.rigid_transform`). No steps:
+    step's parameter clamped to its range (:func:`runtime.organs.rigid_transform`). No steps:
     fixed to the skull.
 
     Attributes

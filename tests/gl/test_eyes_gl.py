@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from runtime.geometry.organs import organ_vertices
+from runtime.organs import organ_vertices
 from runtime.package import Organ, RigidMotion, RigidStep
 from runtime.camera import Camera
 from runtime.pose import pose_matrix

@@ -9,7 +9,7 @@ import pytest
 
 from runtime.camera import Camera
 from runtime.pose import pose_matrix
-from runtime.geometry.organs import organ_vertices
+from runtime.organs import organ_vertices
 from runtime.package import LinearMotion, Organ, RigidMotion, RigidStep
 
 pytestmark = pytest.mark.gl

@@ -140,7 +140,7 @@ def test_viewer_follows_a_publisher_and_opens_the_mouth(tmp_path):
     assert opened["weights"] == opened["influences"] and opened["missed"] == 0
     # The lower teeth ride the jaw as the numpy reference moves them; the upper teeth stay.
     from render.gltf_organs import MM_TO_M, matrix_quaternion
-    from runtime.geometry.organs import rigid_transform
+    from runtime.organs import rigid_transform
 
     for state, jaw in ((closed, 0.0), (opened, 2.0)):
         for organ in (o for o in package.organs if o.name in ("upper_teeth", "lower_teeth")):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conformation.organs.clearance import projected_hits
-from runtime.geometry.organs import organ_vertices, rigid_transform
+from runtime.organs import organ_vertices, rigid_transform
 from runtime.parameters import ParameterWarning
 from runtime.pose import EYE_CHANNELS, eye_channels
 from runtime.tracks import Track

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conformation.organs.cavity import front_limits
-from runtime.geometry.organs import organ_vertices
+from runtime.organs import organ_vertices
 
 VIEWS = {                         # direction toward the eye (the renderer's presets, and mirrored)
     "profile": (1.0, 0.0, 0.0),

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from runtime.geometry.model import articulate
-from runtime.geometry.organs import organ_normals, organ_vertices, rigid_transform, rotation_matrix
+from runtime.organs import organ_normals, organ_vertices, rigid_transform, rotation_matrix
 from runtime.package import PARAMETER_NAMES, LinearMotion, Organ, RigidMotion, RigidStep
 
 X, Y, Z = np.eye(3)

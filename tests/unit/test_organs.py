@@ -9,7 +9,7 @@ from conformation.organs.dentition import LOWER_TEETH, OVERBITE, UPPER_TEETH, ar
 from conformation.organs.jaw import estimate_jaw, rotation_fit
 from conformation.organs.meshes import signed_volume
 from conformation.organs.soft import cavity, tongue
-from runtime.geometry.organs import organ_vertices
+from runtime.organs import organ_vertices
 from runtime.package import PARAMETER_NAMES, Parameter
 
 

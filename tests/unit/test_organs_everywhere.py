@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from render.gltf import accessor_array, glb_bytes, read_glb
-from runtime.geometry.organs import organ_vertices, rigid_transform
+from runtime.organs import organ_vertices, rigid_transform
 from runtime.tracks import Track
 
 

@@ -117,3 +117,15 @@ def test_the_registry_reads_every_suffix_it_names():
     from runtime.tracks import FORMATS, PHONEME_SUFFIXES, TRACK_SUFFIXES
 
     assert set(FORMATS) == set(TRACK_SUFFIXES) | set(PHONEME_SUFFIXES) | {".fap"}
+
+
+def test_the_paths_outside_tools_import_stay():
+    """The measurement tools beside the project (teeth_check.py, adapt_eval.py) and users' scripts
+    import these names: a regrouping must keep them where they are."""
+    from runtime.organs import organ_vertices, rigid_transform
+    from runtime.package import load_package
+    from runtime.renderer import Renderer
+    from runtime.tracks import map_to_package, read_any_track
+
+    assert all(callable(f) for f in (organ_vertices, rigid_transform, load_package, Renderer, map_to_package,
+                                     read_any_track))

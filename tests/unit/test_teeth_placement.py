@@ -10,7 +10,7 @@ from conformation.organs.mandible import (CONDYLE_BELOW_MM, CONDYLE_FORWARD_MM, 
 from conformation.organs.shading import SHADES, gradient, shaded
 from runtime.gl.organs import merged_by_motion
 from conformation.organs.jaw import jaw_motion
-from runtime.geometry.organs import rigid_transform, rotation_matrix
+from runtime.organs import rigid_transform, rotation_matrix
 from runtime.package import Organ, Parameter, RigidMotion
 
 # A toy face: landmark vertices only (mm; x left, y up, z forward), no faces needed.
