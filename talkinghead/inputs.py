@@ -116,8 +116,9 @@ def phones_track(phones, package, track_package, fps, *, max_frames=None, blinks
 
     With ``blinks`` (say, lipsync, demo and batch text jobs unless ``--no-blinks``) the track also
     carries blinks and small gaze shifts (:func:`runtime.lipsync.blinks.with_eye_motion`, seeded by
-    ``blink_seed``, more blinks at the phones' pauses): the eye channels, on every speaker; one
-    without eyes leaves them out when it plays them, with one note.
+    ``blink_seed``, more blinks at the phones' pauses): the eye channels, on every speaker, so a
+    written ``--track`` carries them; :func:`playable_on` leaves them out where the speaker it is
+    played on has no eyes. Values lie within ``package``'s parameter ranges.
     """
     from runtime.lipsync.phonemes import phone_segments, segments_track
     from runtime.tracks.mapping import clamp_to_package
