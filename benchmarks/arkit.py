@@ -1,4 +1,5 @@
-"""ARKit weights out of a track, on the Face Cap rig, cross-validated (issue 25's figures).
+"""ARKit weights out of a track, on the Face Cap rig, cross-validated: head and mouth distance and
+jawOpen correlation, against the still face and an affine regression.
 
     python benchmarks/arkit.py [--folds 5] [--out DIR]
 

@@ -3,7 +3,7 @@
 Rooms: :mod:`.rig` (the rig's morph mesh in mm and its landmarks), :mod:`.placement` (the rig's
 neutral head placed on the speaker), :mod:`.geometry` (the map from the rig's geometry alone),
 :mod:`.performance` (the map fitted from both sides of a performance), :mod:`.evaluation`
-(issue 25's measures on a rig, and their cross-validation).
+(the measures on a rig: head and mouth distance, jawOpen correlation, and their cross-validation).
 """
 
 from conformation.calibration.geometry import geometric_calibration

@@ -1,5 +1,5 @@
-"""How well rig weights made from tracks drive the rig: the measures of issue 25, and the
-cross-validation that makes them honest (build and calibrate on some frames, measure the others).
+"""How well rig weights made from tracks drive the rig: head and mouth distance and jawOpen
+correlation, and the cross-validation that makes them honest (build and calibrate on some frames, measure the others).
 
 The measures are ../shared/tools/arkit_eval.py's: the rig's head driven by predicted weights
 against the rig driven by the recorded ones, mean vertex distance over the head and over the

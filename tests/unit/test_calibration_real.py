@@ -1,6 +1,6 @@
 """The Face Cap speaker calibrated against the Face Cap rig from the rig's geometry and landmarks
-alone (issue 25's figures): ARKit weights out, cross-validated; the recorded weights in as a
-capture; one-line errors for a rig's bad landmarks."""
+alone (head and mouth distance, jawOpen correlation): ARKit weights out, cross-validated; the
+recorded weights in as a capture; one-line errors for a rig's bad landmarks."""
 
 import json
 import re

@@ -1,4 +1,4 @@
-"""The one rule for every output (talkinghead.outputs) and the CLI's words for hostile inputs (issue 30)."""
+"""The one rule for every output (talkinghead.outputs) and the CLI's words for hostile inputs."""
 
 import errno
 import os

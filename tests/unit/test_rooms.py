@@ -1,5 +1,5 @@
-"""The rooms of issue #29: runtime's top level stays small, the head pose and the range clamp
-live once, a track is put on its package once, and batch imports no command module."""
+"""The rooms of the runtime and the CLI: runtime's top level stays small, the head pose and the
+range clamp live once, a track is put on its package once, and batch imports no command module."""
 
 import ast
 from pathlib import Path
